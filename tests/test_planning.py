@@ -1,0 +1,183 @@
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from pymc_birl import ConvergenceError, TabularMDP, envs
+from pymc_birl import planning as P
+
+
+def _dense_copy(mdp):
+    t = mdp.transition_matrix
+    if sp.issparse(t):
+        t = t.toarray().reshape(mdp.n_states, mdp.n_actions, mdp.n_states)
+    return TabularMDP(t, mdp.discount, terminal_states=mdp.terminal_states)
+
+
+def _bellman_target(mdp, r, q, bellman="hard", beta=1.0):
+    # independent dense implementation of the Bellman operator
+    t = _dense_copy(mdp).transition_matrix.copy()
+    t[mdp.terminal_mask] = 0.0
+    v = q.max(axis=1) if bellman == "hard" else np.log(np.exp(beta * q).sum(1)) / beta
+    return r + mdp.discount * np.einsum("sat,t->sa", t, v)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+@pytest.mark.parametrize("seed", range(4))
+def test_value_iteration_agrees_with_policy_iteration(seed, sparse):
+    rng = np.random.default_rng(seed)
+    mdp = envs.random_mdp(30, 3, 5, rng=rng, discount=0.9, sparse=sparse)
+    r = rng.normal(size=(30, 3))
+    q_vi = P.value_iteration(mdp, r)
+    q_pi = P.policy_iteration(mdp, r)
+    np.testing.assert_allclose(q_vi, q_pi, atol=1e-8, rtol=0)
+    # Bellman optimality, checked with an independent dense operator
+    np.testing.assert_allclose(q_pi, _bellman_target(mdp, r, q_pi), atol=1e-8, rtol=0)
+
+
+def test_policy_iteration_is_optimal_by_brute_force():
+    # Enumerate every deterministic policy: the optimum must equal policy iteration's value.
+    rng = np.random.default_rng(3)
+    mdp = envs.random_mdp(5, 2, 3, rng=rng, sparse=False)
+    r = rng.normal(size=5)
+    t = mdp.transition_matrix
+    best = -np.inf * np.ones(5)
+    for pol in itertools.product(range(2), repeat=5):
+        p = t[np.arange(5), list(pol)]
+        v = np.linalg.solve(np.eye(5) - mdp.discount * p, r)
+        best = np.maximum(best, v)
+    q = P.policy_iteration(mdp, r)
+    np.testing.assert_allclose(q.max(axis=1), best, atol=1e-10)
+
+
+def test_soft_planners_agree_and_tend_to_hard():
+    rng = np.random.default_rng(7)
+    mdp = envs.random_mdp(25, 4, 3, rng=rng)
+    r = rng.normal(size=(25, 4))
+    q_soft_vi = P.value_iteration(mdp, r, bellman="soft", beta=2.0)
+    q_soft_newton = P.soft_policy_iteration(mdp, r, beta=2.0)
+    np.testing.assert_allclose(q_soft_vi, q_soft_newton, atol=1e-8)
+    np.testing.assert_allclose(
+        q_soft_newton, _bellman_target(mdp, r, q_soft_newton, "soft", 2.0), atol=1e-9
+    )
+    q_hard = P.policy_iteration(mdp, r)
+    gaps = [
+        np.abs(P.soft_policy_iteration(mdp, r, beta=b) - q_hard).max() for b in (1, 10, 100, 1000)
+    ]
+    assert all(g1 > g2 for g1, g2 in itertools.pairwise(gaps))
+    # soft V exceeds hard V by at most log(A) / (beta (1 - gamma))
+    assert gaps[-1] <= np.log(4) / (1000 * (1 - mdp.discount)) + 1e-9
+
+
+@pytest.mark.parametrize("beta", [1e-3, 1.0, 1e3])
+def test_soft_is_stable_for_large_beta_and_rewards(beta):
+    mdp = envs.gridworld(4, 4, discount=0.95)
+    r = np.random.default_rng(0).uniform(-1e3, 1e3, size=16)
+    q = P.soft_policy_iteration(mdp, r, beta=beta)
+    assert np.all(np.isfinite(q))
+    residual = P.bellman_residual(mdp, r, q, bellman="soft", beta=beta)
+    assert residual <= 1e-10 * np.abs(q).max()
+
+
+def test_value_iteration_raises_when_not_converged():
+    mdp = envs.chain(5, discount=0.99)
+    with pytest.raises(ConvergenceError, match="max_iter=10"):
+        P.value_iteration(mdp, np.arange(5.0), max_iter=10)
+
+
+def test_warm_start_gives_same_answer():
+    rng = np.random.default_rng(1)
+    mdp = envs.random_mdp(40, 3, 4, rng=rng)
+    r = rng.normal(size=40)
+    q = P.policy_iteration(mdp, r)
+    q2 = P.policy_iteration(mdp, r + 0.01, q_init=q)
+    np.testing.assert_allclose(q2, P.value_iteration(mdp, r + 0.01), atol=1e-8)
+
+
+def test_policy_evaluation_against_dense_solve(rng):
+    mdp = envs.random_mdp(20, 3, 4, rng=rng, sparse=True)
+    r = rng.normal(size=(20, 3))
+    pi = rng.dirichlet(np.ones(3), size=20)
+    v, q = P.policy_evaluation(mdp, r, pi)
+    t = mdp.transition_matrix.toarray().reshape(20, 3, 20)
+    p = np.einsum("sa,sat->st", pi, t)
+    v_ref = np.linalg.solve(np.eye(20) - mdp.discount * p, (pi * r).sum(1))
+    np.testing.assert_allclose(v, v_ref, atol=1e-12)
+    np.testing.assert_allclose(q, r + mdp.discount * t @ v_ref, atol=1e-12)
+
+
+def test_policy_evaluation_deterministic_policy(rng):
+    mdp = envs.gridworld(3, 3)
+    r = rng.normal(size=9)
+    acts = rng.integers(0, 4, size=9)
+    v, _ = P.policy_evaluation(mdp, r, acts)
+    p = mdp.transition_matrix[np.arange(9), acts]
+    np.testing.assert_allclose(v, np.linalg.solve(np.eye(9) - 0.95 * p, r), atol=1e-12)
+
+
+def test_occupancy_sums_and_gives_the_return(rng):
+    mdp = envs.random_mdp(15, 2, 3, rng=rng, discount=0.8)
+    pi = rng.dirichlet(np.ones(2), size=15)
+    d = P.state_occupancy(mdp, pi)
+    assert d.sum() == pytest.approx(1 / (1 - 0.8), rel=1e-12)
+    r = rng.normal(size=(15, 2))
+    v, _ = P.policy_evaluation(mdp, r, pi)
+    d_sa = P.state_action_occupancy(mdp, pi)
+    assert (d_sa * r).sum() == pytest.approx(mdp.initial_state_dist @ v, rel=1e-12)
+    # sub-probability start distribution: the sum scales with its mass
+    mu = np.full(15, 0.5 / 15)
+    assert P.state_occupancy(mdp, pi, initial_state_dist=mu).sum() == pytest.approx(2.5)
+
+
+def test_occupancy_by_monte_carlo(rng):
+    mdp = envs.chain(4, slip=0.2, discount=0.7)
+    pi = np.full((4, 2), 0.5)
+    d = P.state_occupancy(mdp, pi)
+    t = mdp.transition_matrix
+    counts = np.zeros(4)
+    n = 4000
+    for _ in range(n):
+        s = rng.integers(4)
+        for k in range(40):
+            counts[s] += 0.7**k
+            a = rng.integers(2)
+            s = rng.choice(4, p=t[s, a])
+    np.testing.assert_allclose(counts / n, d, atol=0.08)
+
+
+def test_terminal_states_pay_once():
+    mdp = envs.chain(3, slip=0.0, discount=0.9)
+    term = TabularMDP(mdp.transition_matrix, 0.9, terminal_states=[2])
+    r = np.array([0.0, 0.0, 1.0])
+    q = P.policy_iteration(term, r)
+    np.testing.assert_allclose(q[2], [1.0, 1.0])  # own reward, then the episode ends
+    np.testing.assert_allclose(q[1, 1], 0.9)
+    q_open = P.policy_iteration(mdp, r)  # without terminal: reward accumulates forever
+    np.testing.assert_allclose(q_open[2, 1], 1 / (1 - 0.9))
+
+
+def test_reward_forms():
+    feats = np.eye(4)[:, :3]
+    mdp = TabularMDP(np.full((4, 2, 4), 0.25), 0.5, feature_matrix=feats)
+    np.testing.assert_array_equal(P.reward_matrix(mdp, [1, 2, 3, 4])[:, 1], [1, 2, 3, 4])
+    np.testing.assert_array_equal(P.reward_matrix(mdp, np.ones((4, 2))), np.ones((4, 2)))
+    np.testing.assert_array_equal(P.reward_matrix(mdp, [1.0, 2.0, 3.0])[:, 0], [1, 2, 3, 0])
+    with pytest.raises(ValueError, match=r"reward must have shape \(4,\) or \(4, 2\)"):
+        P.reward_matrix(mdp, np.ones(5))
+
+
+def test_boltzmann_and_greedy_policy():
+    q = np.array([[1.0, 1.0, 0.0], [0.0, 2.0, 1.0]])
+    np.testing.assert_allclose(P.boltzmann_policy(q, np.inf), [[0.5, 0.5, 0], [0, 1, 0]])
+    np.testing.assert_allclose(P.boltzmann_policy(q, 0.0), np.full((2, 3), 1 / 3))
+    e = np.exp(2 * q)
+    np.testing.assert_allclose(P.boltzmann_policy(q, 2.0), e / e.sum(1, keepdims=True))
+    np.testing.assert_array_equal(P.greedy_policy(q), [0, 1])
+    with pytest.raises(ValueError, match="beta must be non-negative"):
+        P.boltzmann_policy(q, -1.0)
+
+
+def test_bad_bellman_argument():
+    with pytest.raises(ValueError, match="bellman must be 'hard' or 'soft'"):
+        P.value_iteration(envs.chain(3), np.zeros(3), bellman="max")
