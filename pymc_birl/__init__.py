@@ -5,9 +5,12 @@ from __future__ import annotations
 import logging
 from importlib.metadata import PackageNotFoundError, version
 
-from pymc_birl import envs, planning
+from pymc_birl import diagnostics, envs, planning
 from pymc_birl.demonstrations import Demonstrations, simulate_demonstrations
+from pymc_birl.likelihood import BoltzmannPolicy
 from pymc_birl.mdp import TabularMDP
+from pymc_birl.model import build_birl_model
+from pymc_birl.op import q_star
 from pymc_birl.planning import ConvergenceError
 
 try:
@@ -23,6 +26,10 @@ __all__ = [
     "Demonstrations",
     "simulate_demonstrations",
     "ConvergenceError",
+    "q_star",
+    "BoltzmannPolicy",
+    "build_birl_model",
+    "diagnostics",
     "envs",
     "planning",
 ]

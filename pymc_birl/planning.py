@@ -232,14 +232,29 @@ def hard_policy_iteration(
     reward: np.ndarray,
     *,
     q_init: np.ndarray | None = None,
+    previous: BellmanSolution | None = None,
     max_iter: int = 1000,
 ) -> BellmanSolution:
-    """Howard's policy iteration on raw arrays (``t_cont`` is ``(S * A, S)``)."""
+    """Howard's policy iteration on raw arrays (``t_cont`` is ``(S * A, S)``).
+
+    ``previous`` (a solution for the same dynamics and discount) warm-starts from its policy
+    and reuses its LU factor while the policy is unchanged: ``I - gamma P_pi`` depends on the
+    policy only, not on the reward.
+    """
     n_s, n_a = reward.shape
-    actions = np.argmax(reward if q_init is None else q_init, axis=1)
+    reusable = None
+    if previous is not None:
+        actions = np.argmax(previous.policy, axis=1)
+        if previous.t_cont is t_cont and previous.discount == discount:
+            reusable = previous._factor
+    else:
+        actions = np.argmax(reward if q_init is None else q_init, axis=1)
     rows_s = np.arange(n_s)
     for it in range(1, max_iter + 1):
-        factor = PolicyFactor(_policy_matrix_from_actions(t_cont, actions, n_a), discount)
+        if it == 1 and reusable is not None:
+            factor = reusable
+        else:
+            factor = PolicyFactor(_policy_matrix_from_actions(t_cont, actions, n_a), discount)
         v = factor.solve(reward[rows_s, actions])
         q = reward + discount * _next_values(t_cont, v, n_s, n_a)
         best = np.argmax(q, axis=1)
@@ -268,7 +283,7 @@ def soft_newton_iteration(
     beta: float,
     *,
     q_init: np.ndarray | None = None,
-    tol: float = 1e-10,
+    tol: float = 1e-13,
     max_iter: int = 200,
 ) -> BellmanSolution:
     """Newton's method on the soft Bellman equation (soft policy iteration).
@@ -283,11 +298,17 @@ def soft_newton_iteration(
         v = np.zeros(n_s)
     else:
         v = soft_values(q_init, beta)
+    last = np.inf
     for it in range(1, max_iter + 1):
         q = reward + discount * _next_values(t_cont, v, n_s, n_a)
         v_new = soft_values(q, beta)
         scale = max(1.0, float(np.abs(v_new).max()))
-        if np.abs(v_new - v).max() <= tol * scale:
+        residual = np.abs(v_new - v).max() / scale
+        # Quadratic convergence makes a tight tolerance cheap (one more step at most); stop
+        # early only when rounding keeps the residual from shrinking any further.
+        stalled = residual < 1e-9 and residual > 0.5 * last
+        last = residual
+        if residual <= tol or stalled:
             # The factor for this final policy is built only if a gradient asks for it.
             return BellmanSolution(
                 q=q,
@@ -314,19 +335,22 @@ def solve_bellman(
     bellman: Bellman = "hard",
     beta: float = 1.0,
     q_init: np.ndarray | None = None,
-    tol: float = 1e-10,
+    previous: BellmanSolution | None = None,
+    tol: float = 1e-13,
     max_iter: int | None = None,
 ) -> BellmanSolution:
     """Exact fixed point of the hard or soft Bellman equation on raw arrays.
 
     This is the solver behind :func:`policy_iteration`, :func:`soft_policy_iteration` and the
     ``q_star`` Op: policy iteration (hard) or Newton's method (soft), each step one exact
-    policy evaluation by LU; ``q_init`` warm-starts it.
+    policy evaluation by LU; ``q_init`` or ``previous`` (an earlier solution) warm-starts it.
     """
     if bellman == "hard":
         return hard_policy_iteration(
-            t_cont, discount, reward, q_init=q_init, max_iter=max_iter or 1000
+            t_cont, discount, reward, q_init=q_init, previous=previous, max_iter=max_iter or 1000
         )
+    if previous is not None and q_init is None:
+        q_init = previous.q
     if bellman == "soft":
         return soft_newton_iteration(
             t_cont, discount, reward, beta, q_init=q_init, tol=tol, max_iter=max_iter or 200
@@ -460,7 +484,7 @@ def soft_policy_iteration(
     reward: Any,
     *,
     beta: float = 1.0,
-    tol: float = 1e-10,
+    tol: float = 1e-13,
     max_iter: int = 200,
     q_init: Any = None,
 ) -> np.ndarray:
