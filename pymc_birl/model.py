@@ -8,6 +8,8 @@ from typing import Any, Literal
 import numpy as np
 import pymc as pm
 import pytensor.tensor as pt
+from pymc.distributions.distribution import SymbolicRandomVariable
+from pytensor.tensor.random.op import RandomVariable
 from pytensor.tensor.variable import TensorVariable
 
 from pymc_birl.demonstrations import Demonstrations
@@ -72,7 +74,9 @@ def _make_beta(model: pm.Model, beta: Any) -> Any:
             raise ValueError(f"beta must be a positive finite number, got {beta}")
         return beta
     if isinstance(beta, TensorVariable):
-        if beta.owner is not None and isinstance(beta.owner.op, pm.distributions.RandomVariable):
+        if beta.owner is not None and isinstance(
+            beta.owner.op, RandomVariable | SymbolicRandomVariable
+        ):
             if beta.ndim != 0:
                 raise ValueError(f"beta must be a scalar distribution, got {beta.ndim} dims")
             return model.register_rv(beta, "beta")

@@ -227,7 +227,12 @@ def implicit_vjp(
 
 def _find_solution(op, q: np.ndarray, discount: float) -> BellmanSolution | None:
     for owner, sol in reversed(_CACHE.recent):
-        if owner == op and sol.discount == discount and np.array_equal(sol.q, q):
+        if (
+            owner.mdp == op.mdp
+            and owner.bellman == op.bellman
+            and sol.discount == discount
+            and np.array_equal(sol.q, q)
+        ):
             return sol
     return None
 

@@ -22,7 +22,7 @@ from typing import Any, Literal
 import numpy as np
 import scipy.sparse as sp
 
-from pymc_birl.linalg import PolicyFactor
+from pymc_birl.linalg import MAX_LOW_RANK_ROWS, LowRankUpdatedFactor, PolicyFactor
 from pymc_birl.mdp import TabularMDP
 
 __all__ = [
@@ -188,7 +188,8 @@ class BellmanSolution:
     n_iter: int
     t_cont: Any = field(repr=False)
     discount: float = field(repr=False)
-    _factor: PolicyFactor | None = field(default=None, repr=False)
+    _factor: PolicyFactor | LowRankUpdatedFactor | None = field(default=None, repr=False)
+    base_actions: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def factor(self) -> PolicyFactor:
@@ -242,19 +243,32 @@ def hard_policy_iteration(
     policy only, not on the reward.
     """
     n_s, n_a = reward.shape
-    reusable = None
+    base: PolicyFactor | None = None
+    base_actions: np.ndarray | None = None
     if previous is not None:
         actions = np.argmax(previous.policy, axis=1)
-        if previous.t_cont is t_cont and previous.discount == discount:
-            reusable = previous._factor
+        prev = previous._factor
+        if prev is not None and previous.t_cont is t_cont and previous.discount == discount:
+            base = prev.base if isinstance(prev, LowRankUpdatedFactor) else prev
+            base_actions = previous.base_actions
     else:
         actions = np.argmax(reward if q_init is None else q_init, axis=1)
     rows_s = np.arange(n_s)
     for it in range(1, max_iter + 1):
-        if it == 1 and reusable is not None:
-            factor = reusable
-        else:
+        factor = None
+        if base is not None:
+            changed = np.flatnonzero(actions != base_actions)
+            if changed.size == 0:
+                factor = base
+            elif base.is_sparse and changed.size <= MAX_LOW_RANK_ROWS:
+                delta = discount * (
+                    t_cont[changed * n_a + actions[changed]]
+                    - t_cont[changed * n_a + base_actions[changed]]
+                )
+                factor = LowRankUpdatedFactor(base, changed, delta)
+        if factor is None:
             factor = PolicyFactor(_policy_matrix_from_actions(t_cont, actions, n_a), discount)
+            base, base_actions = factor, actions.copy()
         v = factor.solve(reward[rows_s, actions])
         q = reward + discount * _next_values(t_cont, v, n_s, n_a)
         best = np.argmax(q, axis=1)
@@ -271,6 +285,7 @@ def hard_policy_iteration(
                 t_cont=t_cont,
                 discount=discount,
                 _factor=factor,
+                base_actions=base_actions,
             )
         actions = np.where(improve, best, actions)
     raise ConvergenceError(f"policy iteration did not converge in max_iter={max_iter} iterations")

@@ -200,3 +200,15 @@ def test_sparse_large_mdp_runs():
     reward[-1] = 1.0
     q = q_star(r, mdp).eval({r: reward})
     np.testing.assert_allclose(q, P.value_iteration(mdp, reward), atol=1e-8)
+
+
+def test_warm_started_low_rank_path_stays_exact(rng):
+    # 900 sparse states: successive nearby rewards take the low-rank-update path
+    mdp = envs.gridworld(30, 30, discount=0.9)
+    r = pt.vector("r")
+    f = pytensor.function([r], q_star(r, mdp))
+    reward = rng.normal(scale=0.3, size=900)
+    for _ in range(4):
+        reward = reward + rng.normal(scale=0.02, size=900)
+        q = f(reward)
+        assert P.bellman_residual(mdp, reward, q) < 1e-10

@@ -1,0 +1,149 @@
+"""The ``pymc-birl`` command line: ``pymc-birl demo`` runs the gridworld example end to end."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "run_demo"]
+
+_log = logging.getLogger("pymc_birl")
+
+
+def run_demo(
+    output_dir: str | Path = "demo_output",
+    *,
+    n_rows: int = 5,
+    n_cols: int = 5,
+    draws: int = 500,
+    tune: int = 500,
+    chains: int = 2,
+    n_trajectories: int = 40,
+    horizon: int = 6,
+    beta: float = 5.0,
+    random_seed: int = 0,
+    progressbar: bool = True,
+) -> dict:
+    """Simulate an expert in a gridworld, sample the BIRL posterior with NUTS, report it.
+
+    Returns a dict with the InferenceData, the summary table, the action-match rate of the
+    posterior-mean reward's greedy policy and the paths written.
+    """
+    import arviz as az
+    import pymc as pm
+
+    from pymc_birl import build_birl_model, envs, simulate_demonstrations
+    from pymc_birl.planning import greedy_policy, policy_iteration
+
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    mdp = envs.gridworld(n_rows, n_cols, slip=0.1, discount=0.9)
+    true_reward = np.zeros(mdp.n_states)
+    true_reward[mdp.state_labels.index((n_rows - 1, n_cols - 1))] = 1.0
+    true_reward[mdp.state_labels.index((n_rows // 2, n_cols // 2))] = -1.0
+    demos = simulate_demonstrations(
+        mdp,
+        true_reward,
+        beta=beta,
+        n_trajectories=n_trajectories,
+        horizon=horizon,
+        rng=random_seed,
+    )
+    model = build_birl_model(mdp, demos, beta=beta)
+    start = time.perf_counter()
+    with model:
+        idata = pm.sample(
+            draws,
+            tune=tune,
+            chains=chains,
+            cores=1,
+            random_seed=random_seed,
+            progressbar=progressbar,
+            idata_kwargs={"log_likelihood": True},
+        )
+    elapsed = time.perf_counter() - start
+    summary = az.summary(idata, var_names=["reward"])
+    r_mean = idata.posterior["reward"].mean(("chain", "draw")).to_numpy()
+    q_true = policy_iteration(mdp, true_reward)
+    optimal = q_true >= q_true.max(axis=1, keepdims=True) - 1e-9
+    chosen = greedy_policy(policy_iteration(mdp, r_mean))
+    match = float(optimal[np.arange(mdp.n_states), chosen].mean())
+    nc_path = out / "birl_gridworld.nc"
+    idata.to_netcdf(str(nc_path))
+    return {
+        "idata": idata,
+        "summary": summary,
+        "match": match,
+        "seconds": elapsed,
+        "mdp": mdp,
+        "demonstrations": demos,
+        "paths": {"netcdf": nc_path},
+    }
+
+
+def _demo_command(args: argparse.Namespace) -> int:
+    result = run_demo(
+        args.output,
+        n_rows=args.size,
+        n_cols=args.size,
+        draws=args.draws,
+        tune=args.tune,
+        chains=args.chains,
+        random_seed=args.seed,
+        progressbar=not args.no_progress,
+    )
+    demos, mdp = result["demonstrations"], result["mdp"]
+    print(f"\n{mdp}\n{demos}")
+    print(f"\nPosterior of the state reward (NUTS, {result['seconds']:.1f} s of sampling):")
+    print(result["summary"].to_string())
+    summary = result["summary"]
+    print(
+        f"\nmax r_hat = {summary['r_hat'].max():.3f}, "
+        f"min bulk ESS = {summary['ess_bulk'].min():.0f}"
+    )
+    print(
+        "Greedy policy of the posterior-mean reward matches the expert's optimal policy in "
+        f"{100 * result['match']:.0f}% of states."
+    )
+    for kind, path in result["paths"].items():
+        print(f"Wrote {kind}: {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pymc-birl`` console script."""
+    parser = argparse.ArgumentParser(
+        prog="pymc-birl",
+        description="Bayesian inverse reinforcement learning with PyMC.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser(
+        "demo",
+        help="run the gridworld example end to end",
+        description=(
+            "Simulate a Boltzmann-rational expert in a gridworld (goal in the bottom-right "
+            "corner, a penalty in the centre), sample the posterior over the state reward "
+            "with NUTS, print the ArviZ summary and the policy match, and write the "
+            "InferenceData to netcdf."
+        ),
+    )
+    demo.add_argument("--output", default="demo_output", help="directory for the outputs")
+    demo.add_argument("--size", type=int, default=5, help="grid side length (default 5)")
+    demo.add_argument("--draws", type=int, default=500, help="draws per chain (default 500)")
+    demo.add_argument("--tune", type=int, default=500, help="tuning steps (default 500)")
+    demo.add_argument("--chains", type=int, default=2, help="chains (default 2)")
+    demo.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    demo.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    demo.set_defaults(func=_demo_command)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
