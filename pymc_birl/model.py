@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 import numpy as np
 import pymc as pm
+import pytensor
 import pytensor.tensor as pt
 from pymc.distributions.distribution import SymbolicRandomVariable
 from pytensor.tensor.random.op import RandomVariable
@@ -16,6 +17,11 @@ from pymc_birl.demonstrations import Demonstrations
 from pymc_birl.likelihood import BoltzmannPolicy
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.op import q_star
+from pymc_birl.value_parametrization import (
+    expected_next_values,
+    policy_logdet,
+    soft_or_hard_values,
+)
 
 __all__ = ["build_birl_model", "REWARD_KINDS", "PRIORS"]
 
@@ -157,6 +163,7 @@ def build_birl_model(
     identification: Literal["zero_sum", "reference"] | None = None,
     reference_state: int = 0,
     deterministics: Sequence[str] = (),
+    parametrization: Literal["reward", "value"] = "reward",
 ) -> pm.Model:
     """The BIRL posterior ``p(R | D) ∝ p(D | R) p(R)`` as a PyMC model.
 
@@ -191,6 +198,16 @@ def build_birl_model(
     reference_state : int
     deterministics : sequence of {"q_values", "policy"}
         Also record Q* and the Boltzmann policy (dims ``state``, ``action``) in the trace.
+    parametrization : {"reward", "value"}
+        ``"reward"``: the free variable is the reward and every evaluation solves the MDP
+        with :func:`pymc_birl.q_star`. ``"value"``: ValueWalk (Bajgar et al. 2024); the free
+        variable ``value`` is the value function (``V``, dims ``state``, for state rewards;
+        ``Q``, dims ``state, action``, for state-action rewards), the reward is the
+        deterministic ``reward`` read back from the Bellman equation, and the prior on the
+        reward plus the log-determinant of the Jacobian enter as potentials, so the posterior
+        over ``reward`` is the same as with ``"reward"``. No MDP is solved while sampling.
+        Needs a built-in prior; use ``bellman="soft"`` with NUTS (the hard operator's
+        log-determinant is piecewise constant). See :mod:`pymc_birl.value_parametrization`.
 
     Returns
     -------
@@ -230,6 +247,15 @@ def build_birl_model(
     8
     """
     _check_options(mdp, demonstrations, reward, prior, prior_scale, bellman, identification)
+    if parametrization not in ("reward", "value"):
+        raise ValueError(f"parametrization must be 'reward' or 'value', got {parametrization!r}")
+    if parametrization == "value":
+        if reward == "feature":
+            raise ValueError("parametrization='value' needs reward='state' or 'state_action'")
+        if callable(prior):
+            raise ValueError("parametrization='value' needs a built-in prior name")
+        if identification is not None:
+            raise ValueError("parametrization='value' does not take identification")
     unknown = set(deterministics) - set(_DETERMINISTICS)
     if unknown:
         raise ValueError(f"deterministics must be among {_DETERMINISTICS}, got {sorted(unknown)}")
@@ -240,16 +266,19 @@ def build_birl_model(
         beta_var = _make_beta(model, beta)
         states = pm.Data("states", demonstrations.states, dims="step")
         pm.Data("trajectory", demonstrations.trajectory, dims="step")
-        reward_var = _make_reward(
-            mdp, reward, prior, float(prior_scale), identification, int(reference_state)
-        )
-        if reward == "feature":
-            reward_tensor = pt.tensordot(
-                pt.as_tensor_variable(mdp.feature_matrix), reward_var, axes=[[-1], [0]]
-            )
+        if parametrization == "value":
+            q = _value_parametrized_q(mdp, reward, prior, float(prior_scale), bellman, beta_var)
         else:
-            reward_tensor = reward_var
-        q = q_star(reward_tensor, mdp, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0)
+            reward_var = _make_reward(
+                mdp, reward, prior, float(prior_scale), identification, int(reference_state)
+            )
+            if reward == "feature":
+                reward_var = pt.tensordot(
+                    pt.as_tensor_variable(mdp.feature_matrix), reward_var, axes=[[-1], [0]]
+                )
+            q = q_star(
+                reward_var, mdp, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0
+            )
         if "q_values" in deterministics:
             pm.Deterministic("q_values", q, dims=("state", "action"))
         if "policy" in deterministics:
@@ -265,3 +294,45 @@ def build_birl_model(
             dims="step",
         )
     return model
+
+
+def _prior_dist(prior: str, scale: float):
+    if prior == "normal":
+        return pm.Normal.dist(mu=0.0, sigma=scale)
+    if prior == "laplace":
+        return pm.Laplace.dist(mu=0.0, b=scale)
+    return pm.Uniform.dist(lower=-scale, upper=scale)
+
+
+def _greedy_one_hot(x):
+    best = pt.eq(x, x.max(axis=1, keepdims=True)).astype("float64")
+    # piecewise constant: no gradient flows through the greedy policy
+    return pytensor.gradient.disconnected_grad(best / best.sum(axis=1, keepdims=True))
+
+
+def _value_parametrized_q(mdp, reward, prior, prior_scale, bellman, beta_var):
+    """Free values, the reward read back from the Bellman equation, prior and Jacobian."""
+    gamma = mdp.discount
+    if reward == "state":
+        values = pm.Flat("value", dims="state")
+        nxt = gamma * expected_next_values(values, mdp)
+        if bellman == "soft":
+            reward_t = values - pt.logsumexp(beta_var * nxt, axis=1) / beta_var
+            policy = pt.special.softmax(beta_var * nxt, axis=1)
+        else:
+            reward_t = values - nxt.max(axis=1)
+            policy = _greedy_one_hot(nxt)
+        q = reward_t[:, None] + nxt
+        dims: tuple[str, ...] = ("state",)
+    else:
+        q = pm.Flat("value", dims=("state", "action"))
+        v = soft_or_hard_values(q, bellman, beta_var)
+        reward_t = q - gamma * expected_next_values(v, mdp)
+        policy = (
+            pt.special.softmax(beta_var * q, axis=1) if bellman == "soft" else _greedy_one_hot(q)
+        )
+        dims = ("state", "action")
+    reward_t = pm.Deterministic("reward", reward_t, dims=dims)
+    pm.Potential("reward_prior", pm.logp(_prior_dist(prior, prior_scale), reward_t).sum())
+    pm.Potential("log_jacobian", policy_logdet(policy, mdp))
+    return q

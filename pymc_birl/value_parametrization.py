@@ -1,0 +1,141 @@
+"""ValueWalk's value-space parametrisation of the BIRL posterior (Bajgar et al. 2024).
+
+Instead of the reward, the sampler moves the value function and the reward is read back
+from the Bellman equation, so no MDP is solved inside the loop.
+
+State rewards, free ``V (S,)``
+    ``Q(s, a) = R(s) + gamma (T V)(s, a)`` and ``V(s) = softmax-value_a Q(s, a)`` give
+    ``R(s) = V(s) - (1 / beta) logsumexp_a(beta gamma (T V)(s, a))`` (soft) or
+    ``R(s) = V(s) - gamma max_a (T V)(s, a)`` (hard). The map ``V -> R`` is a bijection of
+    ``R^S``; the likelihood needs only ``Q - R(s)``, i.e. ``beta gamma (T V)(s, .)``.
+State-action rewards, free ``Q (S, A)``
+    ``R = Q - gamma T V(Q)``, a bijection of ``R^{S x A}``.
+
+In both cases the Jacobian is ``I - gamma T_c E_pi`` (or ``I - gamma E_pi T_c``) whose
+determinant equals ``det(I - gamma P_pi)`` (Sylvester's identity), an ``S x S`` matrix with
+``pi`` the Boltzmann (soft) or greedy (hard) policy. The model adds ``log det`` so that the
+posterior over ``R`` is exactly the reward-space posterior under the same prior. With the
+hard operator the log-determinant is piecewise constant in the values (the greedy policy
+jumps); the soft operator's is smooth, which NUTS needs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytensor.sparse as ps
+import pytensor.tensor as pt
+import scipy.sparse as sp
+from pytensor.graph.basic import Apply
+from pytensor.graph.op import Op
+
+from pymc_birl.linalg import PolicyFactor
+from pymc_birl.mdp import TabularMDP
+from pymc_birl.planning import _policy_matrix_from_probs
+
+__all__ = ["PolicyLogDet", "policy_logdet", "expected_next_values", "soft_or_hard_values"]
+
+# The gradient of log det needs entries of M^{-1}; it is formed densely (S solves) up to
+# this size. Beyond it memory would be quadratic in S.
+MAX_LOGDET_GRAD_STATES = 4000
+
+
+class PolicyLogDet(Op):
+    """``log det(I - gamma P_pi)`` for a policy ``pi (S, A)`` of a fixed MDP.
+
+    The value uses the LU factor (sparse for sparse MDPs). The gradient is
+    ``d/d pi(s, a) = -gamma sum_s' (M^{-1})[s', s] T_c[(s, a), s']``, formed from ``M^{-1}``.
+    """
+
+    __props__ = ("mdp",)
+
+    def __init__(self, mdp: TabularMDP) -> None:
+        self.mdp = mdp
+
+    def make_node(self, policy) -> Apply:
+        policy = pt.as_tensor_variable(policy).astype("float64")
+        return Apply(self, [policy], [pt.scalar(dtype="float64")])
+
+    def infer_shape(self, fgraph, node, input_shapes):
+        return [()]
+
+    def perform(self, node, inputs, output_storage):
+        (policy,) = inputs
+        output_storage[0][0] = np.asarray(_logdet(self.mdp, policy))
+
+    def grad(self, inputs, output_grads):
+        (policy,) = inputs
+        (g,) = output_grads
+        return [g * PolicyLogDetGrad(self.mdp)(policy)]
+
+
+class PolicyLogDetGrad(Op):
+    __props__ = ("mdp",)
+
+    def __init__(self, mdp: TabularMDP) -> None:
+        self.mdp = mdp
+
+    def make_node(self, policy) -> Apply:
+        policy = pt.as_tensor_variable(policy).astype("float64")
+        return Apply(self, [policy], [policy.type()])
+
+    def infer_shape(self, fgraph, node, input_shapes):
+        return [input_shapes[0]]
+
+    def perform(self, node, inputs, output_storage):
+        (policy,) = inputs
+        mdp = self.mdp
+        n_s, n_a = mdp.n_states, mdp.n_actions
+        if n_s > MAX_LOGDET_GRAD_STATES:
+            raise ValueError(
+                f"the value parametrisation's log-determinant gradient is implemented for at "
+                f"most {MAX_LOGDET_GRAD_STATES} states (this MDP has {n_s})"
+            )
+        gamma = mdp.discount
+        factor = PolicyFactor(_policy_matrix_from_probs(mdp.continuation_matrix, policy), gamma)
+        m_inv = factor.solve(np.eye(n_s))  # M^{-1}
+        t = mdp.continuation_matrix
+        if sp.issparse(t):
+            # entry (row=(s, a), col=s') of T_c times M^{-1}[s', s], summed over s'
+            coo = t.tocoo()
+            vals = coo.data * m_inv[coo.col, coo.row // n_a]
+            out = np.bincount(coo.row, weights=vals, minlength=n_s * n_a)
+        else:
+            t3 = t.reshape(n_s, n_a, n_s)
+            out = np.einsum("sat,ts->sa", t3, m_inv).ravel()
+        output_storage[0][0] = (-gamma * out).reshape(n_s, n_a)
+
+
+def _logdet(mdp: TabularMDP, policy: np.ndarray) -> float:
+    p = _policy_matrix_from_probs(mdp.continuation_matrix, policy)
+    n = mdp.n_states
+    if sp.issparse(p) and n > 200:
+        import scipy.sparse.linalg as spla
+
+        lu = spla.splu(sp.identity(n, format="csc") - mdp.discount * sp.csc_matrix(p))
+        # I - gamma P is an M-matrix (strictly diagonally dominant): det > 0
+        return float(np.log(np.abs(lu.U.diagonal())).sum() + np.log(np.abs(lu.L.diagonal())).sum())
+    dense = p.toarray() if sp.issparse(p) else np.asarray(p)
+    sign, logdet = np.linalg.slogdet(np.eye(n) - mdp.discount * dense)
+    return float(logdet)
+
+
+def policy_logdet(policy, mdp: TabularMDP) -> pt.TensorVariable:
+    """``log det(I - gamma P_pi)`` as a differentiable pytensor expression."""
+    return PolicyLogDet(mdp)(policy)
+
+
+def expected_next_values(values, mdp: TabularMDP) -> pt.TensorVariable:
+    """``(T_c V)(s, a)`` as an ``(S, A)`` tensor (sparse mat-vec for sparse MDPs)."""
+    t = mdp.continuation_matrix
+    if sp.issparse(t):
+        flat = ps.structured_dot(ps.as_sparse_variable(sp.csr_matrix(t)), values[:, None])[:, 0]
+    else:
+        flat = pt.dot(pt.as_tensor_variable(np.asarray(t)), values)
+    return flat.reshape((mdp.n_states, mdp.n_actions))
+
+
+def soft_or_hard_values(q, bellman: str, beta) -> pt.TensorVariable:
+    """``V(s)`` from ``Q(s, .)``: max (hard) or ``(1/beta) logsumexp(beta Q)`` (soft)."""
+    if bellman == "hard":
+        return q.max(axis=1)
+    return pt.logsumexp(beta * q, axis=1) / beta
