@@ -12,6 +12,7 @@ from pymc_birl.mdp import TabularMDP
 from pymc_birl.model import build_birl_model
 from pymc_birl.op import q_star
 from pymc_birl.planning import ConvergenceError
+from pymc_birl.samplers import PolicyWalk
 
 try:
     __version__ = version("pymc-birl")
@@ -29,6 +30,7 @@ __all__ = [
     "q_star",
     "BoltzmannPolicy",
     "build_birl_model",
+    "PolicyWalk",
     "diagnostics",
     "envs",
     "planning",

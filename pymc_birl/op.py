@@ -19,6 +19,7 @@ Gradient
 from __future__ import annotations
 
 import threading
+import weakref
 from collections import deque
 from typing import Any, Literal
 
@@ -49,7 +50,8 @@ class _ThreadCache(threading.local):
     """
 
     def __init__(self) -> None:
-        self.warm: dict[Any, BellmanSolution] = {}
+        # keyed by the Apply node (weakly: a compiled function that is gone frees its entry)
+        self.warm: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self.recent: deque[tuple[Any, BellmanSolution]] = deque(maxlen=8)
 
 
@@ -60,6 +62,26 @@ def clear_cache() -> None:
     """Forget this thread's warm starts (for benchmarks of cold calls)."""
     _CACHE.warm.clear()
     _CACHE.recent.clear()
+
+
+def warm_start_state() -> dict:
+    """This thread's warm starts, to be handed back with :func:`set_warm_start_state`.
+
+    PolicyWalk uses it to warm-start every proposal from the *current* state's policy, as
+    in the paper, even after a rejected proposal.
+    """
+    return dict(_CACHE.warm)
+
+
+def set_warm_start_state(state: dict) -> None:
+    """Restore warm starts saved by :func:`warm_start_state`."""
+    _CACHE.warm.clear()
+    _CACHE.warm.update(state)  # keys are nodes, held weakly again
+
+
+def last_solution() -> BellmanSolution | None:
+    """The most recent forward solution computed in this thread (for sampler statistics)."""
+    return _CACHE.recent[-1][1] if _CACHE.recent else None
 
 
 class QStar(Op):
@@ -124,7 +146,7 @@ class QStar(Op):
         if self.bellman == "soft" and not beta > 0:
             raise ValueError(f"q_star: beta must be positive for bellman='soft', got {beta}")
         t_cont = continuation_matrix(self.mdp, transitions)
-        key = id(node)
+        key = node
         previous = _CACHE.warm.get(key)
         if previous is not None and previous.q.shape != reward.shape:
             previous = None
