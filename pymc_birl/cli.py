@@ -54,9 +54,12 @@ def run_demo(
         horizon=horizon,
         rng=random_seed,
     )
+    from threadpoolctl import threadpool_limits
+
     model = build_birl_model(mdp, demos, beta=beta)
     start = time.perf_counter()
-    with model:
+    # small dense solves: one BLAS thread is much faster than two competing ones
+    with threadpool_limits(1), model:
         idata = pm.sample(
             draws,
             tune=tune,

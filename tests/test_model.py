@@ -249,12 +249,13 @@ def test_boltzmann_policy_logp_against_softmax():
 # ---------------------------------------------------------------- recovery
 @pytest.mark.slow
 def test_reward_recovery_gridworld():
+    # 400 demonstrations of a soft-Boltzmann expert (beta 5) for a random N(0, 1) state
+    # reward; the soft model is the matching (well-specified) posterior.
     mdp = envs.gridworld(5, 5, slip=0.1, discount=0.9)
-    true = np.zeros(25)
-    true[mdp.state_labels.index((4, 4))] = 1.0
-    true[mdp.state_labels.index((1, 3))] = -1.0
-    true[mdp.state_labels.index((3, 1))] = -1.0
-    demos = simulate_demonstrations(mdp, true, beta=5.0, n_trajectories=30, horizon=10, rng=4)
+    true = np.random.default_rng(1).normal(size=25)
+    demos = simulate_demonstrations(
+        mdp, true, beta=5.0, n_trajectories=80, horizon=5, rng=1, bellman="soft"
+    )
     assert demos.n_steps >= 200
     with build_birl_model(mdp, demos, beta=5.0, bellman="soft"):
         idata = pm.sample(300, tune=300, chains=2, cores=1, random_seed=4, progressbar=False)
@@ -262,8 +263,7 @@ def test_reward_recovery_gridworld():
     q_true = P.policy_iteration(mdp, true)
     optimal = q_true >= q_true.max(axis=1, keepdims=True) - 1e-9
     chosen = P.greedy_policy(P.policy_iteration(mdp, r_mean))
-    match = optimal[np.arange(25), chosen].mean()
-    assert match >= 0.9
+    assert optimal[np.arange(25), chosen].mean() >= 0.9
 
 
 # ---------------------------------------------------------------- bad input

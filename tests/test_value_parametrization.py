@@ -103,3 +103,27 @@ def test_value_parametrization_errors():
         build_birl_model(
             mdp, demos, parametrization="value", prior=lambda n, d: pm.Normal(n, dims=d)
         )
+
+
+def test_valuewalk_nuts_matches_quadrature_posterior():
+    import arviz as az
+    from reference_posteriors import quadrature_posterior, tiny_problem
+
+    mdp, demos = tiny_problem()
+    mean, sd = quadrature_posterior(mdp, demos, beta=2.0, bellman="soft", n_grid=41, half_width=4.0)
+    with build_birl_model(mdp, demos, beta=2.0, bellman="soft", parametrization="value"):
+        # V = (I - gamma P)^-1 R-like values are strongly correlated: a full mass matrix
+        # keeps the trees shallow (diagonal adaptation needed ~10x the gradients)
+        idata = pm.sample(
+            800,
+            tune=600,
+            chains=2,
+            cores=1,
+            random_seed=8,
+            progressbar=False,
+            init="jitter+adapt_full",
+        )
+    summary = az.summary(idata, var_names=["reward"])
+    z = (summary["mean"].to_numpy() - mean) / summary["mcse_mean"].to_numpy()
+    assert np.abs(z).max() < 4
+    np.testing.assert_allclose(summary["sd"].to_numpy(), sd, rtol=0.1)
