@@ -75,8 +75,9 @@ class PolicyWalk(ArrayStepShared):
     ...     idata = pm.sample(50, tune=0, chains=1, step=PolicyWalk([model["reward"]],
     ...                       delta=0.25, r_max=1.0), progressbar=False,
     ...                       compute_convergence_checks=False)
-    >>> sorted(set(np.round(idata.posterior["reward"].values.ravel() * 8) % 2))
-    [1.0]
+    >>> r = idata.posterior["reward"].values
+    >>> bool(np.allclose((r + 1.0) / 0.25 - 0.5, np.round((r + 1.0) / 0.25 - 0.5)))  # on the grid
+    True
     """
 
     name = "policywalk"
