@@ -7,6 +7,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from pymc_birl import diagnostics, envs, planning
 from pymc_birl.demonstrations import Demonstrations, simulate_demonstrations
+from pymc_birl.estimator import BIRL
 from pymc_birl.likelihood import BoltzmannPolicy
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.model import build_birl_model
@@ -24,6 +25,7 @@ logging.getLogger("pymc_birl").addHandler(logging.NullHandler())
 __all__ = [
     "__version__",
     "TabularMDP",
+    "BIRL",
     "Demonstrations",
     "simulate_demonstrations",
     "ConvergenceError",

@@ -1,0 +1,100 @@
+import arviz as az
+import numpy as np
+import pytest
+
+from pymc_birl import BIRL, envs, simulate_demonstrations
+from pymc_birl import planning as P
+
+
+@pytest.fixture(scope="module")
+def problem():
+    mdp = envs.gridworld(3, 3, slip=0.1, discount=0.9, walls=[(1, 1)])
+    reward = np.zeros(mdp.n_states)
+    reward[-1] = 1.0
+    demos = simulate_demonstrations(mdp, reward, beta=4.0, n_trajectories=6, horizon=5, rng=0)
+    return mdp, demos
+
+
+FAST = {"draws": 60, "tune": 60, "chains": 1, "compute_convergence_checks": False}
+
+
+@pytest.mark.parametrize("method", ["nuts", "metropolis", "policywalk"])
+def test_fit_methods_return_idata_with_log_likelihood(problem, method):
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=4.0)
+    idata = birl.fit(method=method, random_seed=1, progressbar=False, **FAST)
+    assert {"posterior", "log_likelihood", "observed_data"} <= set(idata.groups())
+    assert idata.posterior["reward"].dims == ("chain", "draw", "state")
+    assert idata.log_likelihood["actions"].dims[-1] == "step"
+
+
+def test_map_and_advi(problem):
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=4.0)
+    idata = birl.fit(method="map", progressbar=False)
+    assert idata.posterior.sizes["draw"] == 1
+    r = idata.posterior["reward"].values[0, 0]
+    # the MAP's greedy policy walks to the rewarded corner
+    assert np.argmax(r) == mdp.n_states - 1
+    idata = birl.fit(method="advi", n=2000, draws=50, random_seed=0, progressbar=False)
+    assert idata.posterior.sizes["draw"] == 50 and "log_likelihood" in idata.groups()
+
+
+def test_summary_predictive_save_load(problem, tmp_path):
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=4.0, bellman="soft", prior="laplace", prior_scale=0.5)
+    birl.fit(random_seed=2, progressbar=False, **FAST)
+    summary = birl.summary()
+    assert len(summary) == mdp.n_states
+    idata = birl.sample_posterior_predictive(random_seed=3)
+    assert idata.posterior_predictive["actions"].shape[-1] == demos.n_steps
+    birl.fit(random_seed=2, progressbar=False, **FAST)  # the model still samples afterwards
+    path = birl.save(tmp_path / "fit.nc")
+    again = BIRL.load(path)
+    assert again.mdp == mdp
+    assert again.demonstrations == demos
+    assert again.model_options == {
+        "beta": 4.0, "bellman": "soft", "prior": "laplace", "prior_scale": 0.5
+    }
+    np.testing.assert_allclose(again.idata.posterior["reward"], birl.idata.posterior["reward"])
+    assert "birl_config" not in again.idata.groups()
+    az.summary(again.idata)
+
+
+def test_sparse_mdp_round_trip(tmp_path):
+    mdp = envs.gridworld(11, 11, terminal_cells=[(10, 10)])
+    assert mdp.is_sparse
+    reward = np.zeros(mdp.n_states)
+    reward[-1] = 1.0
+    demos = simulate_demonstrations(mdp, reward, beta=3.0, n_trajectories=2, horizon=4, rng=1)
+    birl = BIRL(mdp, demos, beta=3.0)
+    birl.fit(method="map", progressbar=False)
+    again = BIRL.load(birl.save(tmp_path / "sparse.nc"))
+    assert again.mdp == mdp
+    np.testing.assert_allclose(
+        P.policy_iteration(again.mdp, reward), P.policy_iteration(mdp, reward)
+    )
+
+
+def test_unknown_options_list_the_valid_ones(problem):
+    mdp, demos = problem
+    with pytest.raises(TypeError, match=r"unknown model option\(s\) \['prior_sd'\]; valid"):
+        BIRL(mdp, demos, prior_sd=1.0)
+    birl = BIRL(mdp, demos)
+    with pytest.raises(ValueError, match="unknown method 'hmc'; valid methods"):
+        birl.fit(method="hmc")
+    with pytest.raises(RuntimeError, match="call fit"):
+        birl.summary()
+    birl.fit(method="map", progressbar=False)
+    with pytest.raises(ValueError, match="unknown policy kind"):
+        birl.policy(kind="robust")
+
+
+def test_save_refuses_unserialisable_options(problem, tmp_path):
+    import pymc as pm
+
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=pm.Gamma.dist(2.0, 1.0), bellman="soft")
+    birl.fit(method="map", progressbar=False)
+    with pytest.raises(TypeError, match="cannot be saved"):
+        birl.save(tmp_path / "x.nc")
