@@ -62,7 +62,10 @@ def run_method(method: str, mdp, demos, beta, prior_scale, seed, draws, walk_ste
             idata = pm.sample(draws, tune=draws, random_seed=seed, **sample)
     elif method == "valuewalk":
         with build_birl_model(mdp, demos, parametrization="value", **opts):
-            idata = pm.sample(draws, tune=draws, random_seed=seed, **sample)
+            # values are strongly correlated: a dense mass matrix (see docs/samplers.md)
+            idata = pm.sample(
+                draws, tune=draws, random_seed=seed, init="jitter+adapt_full", **sample
+            )
     else:
         model = build_birl_model(mdp, demos, **opts)
         r_max = 3.0 * prior_scale
