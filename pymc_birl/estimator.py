@@ -52,7 +52,7 @@ class BIRL:
     ...                                 rng=0)
     >>> birl = BIRL(mdp, demos, beta=5.0)
     >>> idata = birl.fit(method="map", progressbar=False)
-    >>> int(idata.posterior["reward"].argmax("state"))
+    >>> int(np.argmax(idata.posterior["reward"].values[0, 0]))
     8
     """
 
@@ -190,17 +190,17 @@ class BIRL:
         :func:`~pymc_birl.policy.bayes_optimal_policy` and
         :func:`~pymc_birl.policy.cvar_policy` (which takes ``alpha`` and ``lam``).
         """
+        kinds = {
+            "mean": "mean_reward_policy",
+            "bayes": "bayes_optimal_policy",
+            "cvar": "cvar_policy",
+        }
+        if kind not in kinds:
+            raise ValueError(f"unknown policy kind {kind!r}; valid kinds are {list(kinds)}")
+        idata = self._require_fit()
         from pymc_birl import policy as _policy
 
-        idata = self._require_fit()
-        funcs = {
-            "mean": _policy.mean_reward_policy,
-            "bayes": _policy.bayes_optimal_policy,
-            "cvar": _policy.cvar_policy,
-        }
-        if kind not in funcs:
-            raise ValueError(f"unknown policy kind {kind!r}; valid kinds are {list(funcs)}")
-        return funcs[kind](idata, self.mdp, **kwargs)
+        return getattr(_policy, kinds[kind])(idata, self.mdp, **kwargs)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:
