@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from importlib.metadata import PackageNotFoundError, version
 
-from pymc_birl import diagnostics, envs, planning
+from pymc_birl import diagnostics, envs, metrics, planning, policy, posterior
 from pymc_birl.demonstrations import Demonstrations, simulate_demonstrations
 from pymc_birl.estimator import BIRL
 from pymc_birl.likelihood import BoltzmannPolicy
@@ -34,6 +34,9 @@ __all__ = [
     "build_birl_model",
     "PolicyWalk",
     "diagnostics",
+    "metrics",
+    "policy",
+    "posterior",
     "envs",
     "planning",
 ]

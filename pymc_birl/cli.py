@@ -78,6 +78,7 @@ def run_demo(
     match = float(optimal[np.arange(mdp.n_states), chosen].mean())
     nc_path = out / "birl_gridworld.nc"
     idata.to_netcdf(str(nc_path))
+    paths = {"netcdf": nc_path, **_write_plots(idata, mdp, demos, out)}
     return {
         "idata": idata,
         "summary": summary,
@@ -85,8 +86,27 @@ def run_demo(
         "seconds": elapsed,
         "mdp": mdp,
         "demonstrations": demos,
-        "paths": {"netcdf": nc_path},
+        "paths": paths,
     }
+
+
+def _write_plots(idata, mdp, demos, out: Path) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pymc_birl.plots import plot_policy, plot_reward_map
+
+    fig, _ = plot_reward_map(idata, mdp, demonstrations=demos)
+    reward_png = out / "reward_map.png"
+    fig.savefig(reward_png, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    fig, _ = plot_policy(idata, mdp)
+    policy_png = out / "policy.png"
+    fig.savefig(policy_png, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return {"reward map": reward_png, "policy": policy_png}
 
 
 def _demo_command(args: argparse.Namespace) -> int:
@@ -131,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         description=(
             "Simulate a Boltzmann-rational expert in a gridworld (goal in the bottom-right "
             "corner, a penalty in the centre), sample the posterior over the state reward "
-            "with NUTS, print the ArviZ summary and the policy match, and write the "
-            "InferenceData to netcdf."
+            "with NUTS (with a progress bar), print the ArviZ summary and the policy match, "
+            "and write the reward-map and policy plots (PNG) and the InferenceData (netcdf)."
         ),
     )
     demo.add_argument("--output", default="demo_output", help="directory for the outputs")
