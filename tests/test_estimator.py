@@ -54,7 +54,10 @@ def test_summary_predictive_save_load(problem, tmp_path):
     assert again.mdp == mdp
     assert again.demonstrations == demos
     assert again.model_options == {
-        "beta": 4.0, "bellman": "soft", "prior": "laplace", "prior_scale": 0.5
+        "beta": 4.0,
+        "bellman": "soft",
+        "prior": "laplace",
+        "prior_scale": 0.5,
     }
     np.testing.assert_allclose(again.idata.posterior["reward"], birl.idata.posterior["reward"])
     assert "birl_config" not in again.idata.groups()
