@@ -204,9 +204,9 @@ class QStarGrad(Op):
             sol = BellmanSolution(
                 q=q, v=v, policy=policy, n_iter=0, t_cont=t_cont, discount=discount
             )
-        grads = implicit_vjp(sol, g_q, t_cont, discount, beta, self.bellman)
-        g_r, g_gamma, g_beta, lam = grads
-        results = [g_r, np.asarray(g_gamma)]
+        lam, g_gamma, g_beta = implicit_vjp(sol, g_q, t_cont, discount, beta, self.bellman)
+        # the adjoint lambda is the reward's cotangent itself
+        results = [lam, np.asarray(g_gamma)]
         if self.bellman == "soft":
             results.append(np.asarray(g_beta))
         if self.dynamic_transitions:
@@ -224,11 +224,11 @@ def implicit_vjp(
     discount: float,
     beta: float,
     bellman: str,
-) -> tuple[np.ndarray, float, float, np.ndarray]:
+) -> tuple[np.ndarray, float, float]:
     """Cotangents of reward, discount and beta for the cotangent ``g_q`` of Q.
 
-    Returns ``(g_reward, g_discount, g_beta, lambda)`` where ``lambda`` (S, A) is the adjoint
-    of the fixed-point equation, also used for the transitions' gradient.
+    Returns ``(lambda, g_discount, g_beta)``: ``lambda`` (S, A), the adjoint of the
+    fixed-point equation, is the reward's cotangent and also gives the transitions'.
     """
     n_s, n_a = g_q.shape
     g = np.asarray(g_q, dtype=float)
@@ -244,7 +244,7 @@ def implicit_vjp(
         entropy = -(sol.policy * logp).sum(axis=1)
         dv_dbeta = -entropy / beta**2
         g_beta = float(discount * (lam.ravel() @ np.asarray(t_cont @ dv_dbeta).ravel()))
-    return lam, g_gamma, g_beta, lam
+    return lam, g_gamma, g_beta
 
 
 def _find_solution(op, q: np.ndarray, discount: float) -> BellmanSolution | None:
