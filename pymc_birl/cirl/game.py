@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from pymc_birl.mdp import _frozen
+
 __all__ = ["CIRLGame", "discretize_prior", "random_game", "HUMAN", "ROBOT", "END"]
 
 _SUM_TOL = 1e-8
@@ -21,12 +23,6 @@ _SUM_TOL = 1e-8
 #: Turn codes of a turn-based game (see :meth:`CIRLGame.turn_based`).
 HUMAN, ROBOT, END = 0, 1, 2
 _TURN_CODES = {"H": HUMAN, "R": ROBOT, "END": END, "human": HUMAN, "robot": ROBOT, "end": END}
-
-
-def _frozen(array: np.ndarray) -> np.ndarray:
-    array = np.array(array, copy=True)
-    array.setflags(write=False)
-    return array
 
 
 class CIRLGame:

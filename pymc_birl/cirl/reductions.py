@@ -126,15 +126,14 @@ def check_human_policy(
     """
     pi = np.asarray(human_policy, dtype=float)
     shape = (game.n_states, game.n_human_actions, game.n_thetas)
-    if pi.shape == shape:
-        pass
-    elif pi.ndim == 4 and pi.shape[1:] == shape:
+    time_indexed = pi.ndim == 4 and pi.shape[1:] == shape
+    if time_indexed:
         h = horizon if horizon is not None else game.horizon
         if h is not None and pi.shape[0] < h:
             raise ValueError(
                 f"a time-indexed human_policy needs at least {h} steps, got {pi.shape[0]}"
             )
-    else:
+    elif pi.shape != shape:
         raise ValueError(
             f"human_policy must have shape (S, A_H, K) = {shape} or (H, S, A_H, K); got {pi.shape}"
         )
