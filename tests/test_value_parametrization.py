@@ -127,3 +127,30 @@ def test_valuewalk_nuts_matches_quadrature_posterior():
     z = (summary["mean"].to_numpy() - mean) / summary["mcse_mean"].to_numpy()
     assert np.abs(z).max() < 4
     np.testing.assert_allclose(summary["sd"].to_numpy(), sd, rtol=0.1)
+
+
+def test_value_model_runs_with_the_other_samplers():
+    from reference_posteriors import tiny_problem
+
+    mdp, demos = tiny_problem()
+    model = build_birl_model(mdp, demos, beta=2.0, bellman="soft", parametrization="value")
+    with model:
+        map_point = pm.find_MAP(progressbar=False)
+        metro = pm.sample(
+            200,
+            tune=100,
+            chains=1,
+            step=pm.Metropolis(),
+            random_seed=1,
+            progressbar=False,
+            compute_convergence_checks=False,
+        )
+        approx = pm.fit(500, method="advi", random_seed=1, progressbar=False)
+    reward_model = build_birl_model(mdp, demos, beta=2.0, bellman="soft")
+    with reward_model:
+        map_reward = pm.find_MAP(progressbar=False)
+    # The mode in V-space is not the mode in R-space (the Jacobian moves it), so compare the
+    # V-space MAP's reward with the R-space MAP only loosely, and check the rest is finite.
+    assert np.abs(map_point["reward"] - map_reward["reward"]).max() < 0.5
+    assert np.isfinite(metro.posterior["reward"]).all()
+    assert np.isfinite(approx.sample(10).posterior["reward"]).all()
