@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from importlib.metadata import PackageNotFoundError, version
 
-from pymc_birl import diagnostics, envs, metrics, planning, policy, posterior
+from pymc_birl import backends, diagnostics, envs, metrics, planning, policy, posterior
 from pymc_birl.demonstrations import Demonstrations, simulate_demonstrations
 from pymc_birl.estimator import BIRL
 from pymc_birl.likelihood import BoltzmannPolicy
@@ -33,6 +33,7 @@ __all__ = [
     "BoltzmannPolicy",
     "build_birl_model",
     "PolicyWalk",
+    "backends",
     "diagnostics",
     "metrics",
     "policy",

@@ -362,3 +362,9 @@ def q_star(
         extra.append(transition_matrix)
     op = QStar(mdp, bellman, dynamic_transitions=transition_matrix is not None)
     return op(reward, discount, *extra)
+
+
+# The numba and JAX implementations of QStar/QStarGrad register themselves when pytensor
+# imports the matching dispatch module (mode="NUMBA", nutpie, numpyro, blackjax); importing
+# the backends package only installs that hook and imports neither numba nor jax.
+import pymc_birl.backends  # noqa: E402, F401

@@ -1,0 +1,247 @@
+"""Native numba and JAX implementations of the ``q_star`` Op, and sampler selection.
+
+Importing this package registers the implementations with pytensor's dispatchers, lazily:
+the numba one when ``pytensor.link.numba.dispatch`` is imported (by ``mode="NUMBA"`` or
+nutpie), the JAX one when ``pytensor.link.jax.dispatch`` is (by ``mode="JAX"``, numpyro or
+blackjax). Neither numba nor JAX is imported before pytensor itself asks for it, and both
+stay optional.
+
+Choosing a sampler
+------------------
+Every sampler runs :func:`pymc_birl.build_birl_model` models unchanged::
+
+    pm.sample(nuts_sampler="nutpie")     # numba backend, chains as threads
+    pm.sample(nuts_sampler="numpyro")    # JAX backend (CPU or GPU)
+    pm.sample(nuts_sampler="blackjax")   # JAX backend
+    pm.sample()                          # PyMC's NUTS, C backend, chains as processes
+
+or :func:`sample`, which picks the fastest available one (:func:`default_sampler`).
+
+Trade-offs (2-core CPU; ``benchmarks/bench_backends.py`` measures them):
+
+- **nutpie** (numba): the fastest per gradient. The solver keeps warm starts and sparse
+  factorisations per chain thread, so a leapfrog step usually costs one or two exact policy
+  evaluations done natively. Compiling a model takes seconds the first time and much less
+  afterwards (kernels are cached on disk). Its low-rank mass-matrix adaptation
+  (``low_rank_modified_mass_matrix=True``) helps the strongly correlated reward posteriors
+  of small MDPs (up to a few hundred reward dimensions); :func:`sample` turns it on there.
+- **PyMC NUTS** (C backend): no extra dependency; the same solver in Python/scipy, several
+  times slower per gradient than nutpie on small and medium MDPs.
+- **numpyro / blackjax** (JAX): the route to GPUs and to many vectorised chains
+  (``chain_method="vectorized"``). Pure JAX has no warm start across calls (every
+  gradient solves from scratch) and no sparse direct solver: up to a few hundred states
+  (a few thousand on a GPU) it uses dense LU; above, GMRES on sparse mat-vecs. On one CPU
+  it is slower than nutpie; its compile time is larger too.
+- **Metropolis** (``pm.sample(step=pm.Metropolis())``): no gradients, so it runs anywhere,
+  but its ESS per second is far lower on more than a handful of reward dimensions.
+"""
+
+from __future__ import annotations
+
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import logging
+import sys
+import threading
+from collections.abc import Callable
+from importlib.util import find_spec
+from typing import Any
+
+__all__ = [
+    "available_samplers",
+    "default_sampler",
+    "sample",
+    "clear_cache",
+    "register_numba",
+    "register_jax",
+]
+
+_log = logging.getLogger("pymc_birl")
+
+_NUMBA_DISPATCH = "pytensor.link.numba.dispatch"
+_JAX_DISPATCH = "pytensor.link.jax.dispatch"
+
+
+def register_numba() -> None:
+    """Register the numba implementation now (imports numba and pytensor's numba dispatch)."""
+    from pymc_birl.backends import numba_backend
+
+    numba_backend.register()
+
+
+def register_jax() -> None:
+    """Register the JAX implementation now (imports jax and pytensor's JAX dispatch)."""
+    from pymc_birl.backends import jax_backend
+
+    jax_backend.register()
+
+
+# ---------------------------------------------------------------------- lazy registration
+class _HookedLoader(importlib.abc.Loader):
+    """Runs a module's own loader, then a registration callback."""
+
+    def __init__(self, loader: importlib.abc.Loader, callback: Callable[[], None]) -> None:
+        self._loader = loader
+        self._callback = callback
+
+    def create_module(self, spec):
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        self._loader.exec_module(module)
+        _run_callback(self._callback, module.__name__)
+
+    def __getattr__(self, name: str) -> Any:  # get_source, get_filename, ... of the original
+        return getattr(self._loader, name)
+
+
+class _PostImportFinder(importlib.abc.MetaPathFinder):
+    """A ``sys.meta_path`` finder that registers our dispatch functions right after
+    pytensor imports one of its backend dispatch packages.
+
+    It finds nothing itself: it asks the other finders for the spec and wraps its loader.
+    """
+
+    def __init__(self) -> None:
+        self.hooks: dict[str, Callable[[], None]] = {}
+        self._busy = threading.local()
+
+    def find_spec(self, fullname, path, target=None):
+        callback = self.hooks.get(fullname)
+        if callback is None or getattr(self._busy, "name", None) == fullname:
+            return None
+        self._busy.name = fullname
+        try:
+            for finder in sys.meta_path:
+                if finder is self or not hasattr(finder, "find_spec"):
+                    continue
+                spec = finder.find_spec(fullname, path, target)
+                if spec is not None:
+                    break
+            else:
+                return None
+        finally:
+            self._busy.name = None
+        if spec.loader is None:
+            return spec
+        spec.loader = _HookedLoader(spec.loader, callback)
+        return spec
+
+
+def _run_callback(callback: Callable[[], None], name: str) -> None:
+    try:
+        callback()
+    except Exception:  # an optional backend must never break pytensor's own import
+        _log.warning("pymc_birl: could not register its %s implementation", name, exc_info=True)
+
+
+_FINDER = _PostImportFinder()
+
+
+def _install_hooks() -> None:
+    for name, callback in ((_NUMBA_DISPATCH, register_numba), (_JAX_DISPATCH, register_jax)):
+        if name in sys.modules:
+            _run_callback(callback, name)
+        else:
+            _FINDER.hooks[name] = callback
+    if _FINDER.hooks and _FINDER not in sys.meta_path:
+        sys.meta_path.insert(0, _FINDER)
+
+
+_install_hooks()
+
+
+# ---------------------------------------------------------------------- sampler selection
+def available_samplers() -> list[str]:
+    """NUTS samplers usable here, fastest first (``"pymc"`` is always available)."""
+    out = []
+    if find_spec("nutpie") is not None and find_spec("numba") is not None:
+        out.append("nutpie")
+    if find_spec("jax") is not None:
+        if find_spec("numpyro") is not None:
+            out.append("numpyro")
+        if find_spec("blackjax") is not None:
+            out.append("blackjax")
+    out.append("pymc")
+    return out
+
+
+def _jax_on_gpu() -> bool:
+    if "jax" not in sys.modules:  # do not import jax (and initialise devices) just to ask
+        return False
+    import jax
+
+    try:
+        return jax.default_backend() in ("gpu", "cuda", "rocm")
+    except RuntimeError:
+        return False
+
+
+def default_sampler(n_states: int | None = None) -> str:
+    """The sampler :func:`sample` uses: nutpie if installed, else numpyro, else PyMC's NUTS.
+
+    With JAX already running on a GPU and a large MDP (``n_states >= 2000``), numpyro
+    (vectorised chains on the GPU) is chosen over nutpie.
+    """
+    avail = available_samplers()
+    if n_states is not None and n_states >= 2000 and "numpyro" in avail and _jax_on_gpu():
+        return "numpyro"
+    return avail[0]
+
+
+# Up to this many free dimensions sample() asks nutpie for its low-rank mass matrix.
+LOW_RANK_MAX_DIM = 500
+
+
+def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
+    """``pm.sample`` with the fastest available NUTS implementation for a BIRL model.
+
+    Parameters
+    ----------
+    model : pymc.Model, optional
+        Defaults to the model on the context stack.
+    nuts_sampler : {"nutpie", "numpyro", "blackjax", "pymc"}, optional
+        Defaults to :func:`default_sampler`.
+    **kwargs
+        Passed to :func:`pymc.sample`. For nutpie, ``nuts_sampler_kwargs`` gets
+        ``low_rank_modified_mass_matrix=True`` on models of at most
+        :data:`LOW_RANK_MAX_DIM` dimensions unless given; for numpyro,
+        ``chain_method="vectorized"`` on a GPU unless given.
+
+    Returns
+    -------
+    arviz.InferenceData
+    """
+    import numpy as np
+    import pymc as pm
+
+    model = pm.modelcontext(model)
+    n_dim = sum(int(np.size(v)) for v in model.initial_point().values())
+    n_states = _n_states_of(model)
+    sampler = nuts_sampler or default_sampler(n_states)
+    sampler_kwargs = dict(kwargs.pop("nuts_sampler_kwargs", None) or {})
+    if sampler == "nutpie" and n_dim <= LOW_RANK_MAX_DIM:
+        sampler_kwargs.setdefault("low_rank_modified_mass_matrix", True)
+    if sampler == "numpyro" and _jax_on_gpu():
+        sampler_kwargs.setdefault("chain_method", "vectorized")
+    if sampler_kwargs:
+        kwargs["nuts_sampler_kwargs"] = sampler_kwargs
+    _log.info("pymc_birl.backends.sample: nuts_sampler=%r", sampler)
+    with model:
+        return pm.sample(nuts_sampler=sampler, **kwargs)
+
+
+def _n_states_of(model) -> int | None:
+    if "state" in model.coords and model.coords["state"] is not None:
+        return len(model.coords["state"])
+    return None
+
+
+def clear_cache() -> None:
+    """Forget the warm starts of every backend that is loaded (C: this thread's only)."""
+    from pymc_birl import op
+
+    op.clear_cache()
+    if "pymc_birl.backends.numba_backend" in sys.modules:
+        sys.modules["pymc_birl.backends.numba_backend"].clear_cache()

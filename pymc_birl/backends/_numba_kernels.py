@@ -1,0 +1,719 @@
+"""Native numba kernels behind the numba implementation of the ``q_star`` Op.
+
+Everything here is ``@njit(cache=True)`` and takes plain arrays: no closures over arrays (numba
+would freeze them into read-only constants) and no global state. The per-thread warm starts
+and factorisations live in Python-owned arrays that :mod:`pymc_birl.backends.numba_backend`
+hands to these kernels (see :data:`INTS` and :data:`FLOATS` for the layout).
+
+Linear algebra
+    Every exact policy evaluation solves ``M x = b`` with ``M = I - gamma P_pi`` (and the
+    adjoint ``M^T y = c``). ``M`` is strictly row diagonally dominant, so factorisations
+    need no pivoting. Two kinds of factor are used:
+
+    - dense (small ``S``): an in-place LU of ``M``, refactored whenever the policy changes;
+    - sparse: an incomplete LU with threshold dropping (ILUT, :func:`ilut`) of the ``M`` of
+      an earlier policy, as the preconditioner of restarted GMRES (:func:`gmres`). ``M`` is
+      ``I`` minus a small multiple of slip probabilities away from each state's intended
+      move, so dropping fill below ``1e-3`` of a row's norm keeps the factor a near-exact
+      inverse (5-6 GMRES iterations at 10^4 gridworld states, gamma 0.95-0.99), with a
+      third of the fill of an exact sparse LU. A stale factor still preconditions the
+      current policy's ``M`` (they differ in the rows whose action flipped, or by a small
+      perturbation for the soft operator); it is renewed when the extra iterations have
+      cost as much as a factorisation (ski-rental amortisation), or when GMRES needs more
+      than one restart cycle. Solves stop at a sup-norm residual of ``1e-12 (1 - gamma)``
+      relative to the solution's scale (or at the rounding floor), so values are exact to
+      about ``1e-12`` relative.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+# ---------------------------------------------------------------------- state layout
+# Integer arrays of a thread's state (a UniTuple of int64[::1]).
+I_ACTIONS = 0  # (S,) last optimal actions (hard)
+I_LP = 1  # ILU factor: L row pointers (CSR, unit diagonal not stored)
+I_LI = 2  # L column indices
+I_UP = 3  # U row pointers (CSR, diagonal apart)
+I_UI = 4  # U column indices
+I_F_ACTIONS = 5  # (S,) actions of the policy the factor was built for (hard)
+I_T_INDPTR = 6  # continuation matrix, CSR row pointers (S*A + 1)
+I_T_INDICES = 7  # continuation matrix, CSR column indices
+N_INTS = 8
+
+# Float arrays of a thread's state (a UniTuple of float64[::1]).
+F_V = 0  # (S,) last V
+F_Q = 1  # (S*A,) copy of the last Q returned by the forward
+F_Y = 2  # (S,) last adjoint solution (warm start of the transposed solve)
+F_META = 3  # (N_META,) scalars, see M_* below
+F_LX = 4  # L values
+F_UX = 5  # U values (off-diagonal)
+F_UD = 6  # U diagonal
+F_DENSE_LU = 7  # (S*S,) in-place dense LU (dense mode)
+F_F_PROBS = 8  # (S*A,) policy probabilities the factor was built for (soft)
+F_T_DATA = 9  # continuation matrix, CSR values
+F_POLICY = 10  # (S*A,) policy of the last forward solution
+F_KEEP = 11  # (S,) 1.0 for non-terminal states, 0.0 for terminal ones
+N_FLOATS = 12
+
+# Entries of the meta array.
+M_HAS_WARM = 0  # a previous forward solution is stored
+M_HAS_FACTOR = 1  # a factor is stored
+M_FACTOR_KIND = 2  # 1 dense, 2 sparse
+M_F_GAMMA = 3  # discount of the stored factor
+M_EXCESS = 4  # GMRES iterations beyond a fresh factor's since the last factorisation
+M_BUDGET = 5  # a factorisation's cost in GMRES iterations (estimated from operation counts)
+M_HAS_Y = 6  # F_Y holds an earlier adjoint solution
+M_N_FACTOR = 7  # factorisations so far (statistics)
+M_N_SOLVES = 8  # linear solves so far
+M_N_KRYLOV = 9  # GMRES iterations so far
+M_LAST_ITERS = 10  # policy-iteration / Newton iterations of the last forward
+M_F_HARD = 11  # the stored factor is of a deterministic policy
+M_CALLS = 12  # forward calls so far
+M_GRAD_CALLS = 13  # gradient calls so far
+M_GRAD_MATCHED = 14  # gradient calls that found their forward solution
+M_REFACTOR = 15  # 1: refactor before the next sparse solve
+M_DROP = 16  # drop tolerance of the stored ILU factor
+M_BASE_ITERS = 17  # GMRES iterations of the first solve with the stored factor (-1: none yet)
+M_DENSE_MODE = 18  # 1: dense LU solves (small S or variable dynamics), 0: ILU + GMRES
+N_META = 19
+
+FACTOR_DENSE = 1.0
+FACTOR_SPARSE = 2.0
+
+# Hard Bellman ties: keep the current action unless another is better by more than this
+# (relative to max(1, |Q|)). Larger than planning.py's 1e-12 because the sparse solves are
+# iterative (accurate to ~1e-11 relative); actions within it have Q-values equal to ~1e-10.
+HARD_SLACK = 1e-10
+# Relative accuracy of an exact policy evaluation (sup-norm error of V, relative to max(1, |V|)).
+SOLVE_RTOL = 1e-12
+GMRES_RESTART = 40
+GMRES_CYCLES = 4
+# ILUT drops fill below this fraction of a row's 2-norm; each retry after a failed solve
+# with a fresh factor multiplies it by ILU_RETRY_FACTOR.
+ILU_DROP = 1e-3
+ILU_RETRY_FACTOR = 1e-2
+
+_EPS = np.finfo(np.float64).eps
+
+
+# ---------------------------------------------------------------------- sparse products
+@numba.njit(cache=True)
+def csr_matvec(indptr, indices, data, x, out):
+    """``out = T x`` for a CSR matrix."""
+    n = indptr.size - 1
+    for i in range(n):
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            acc += data[k] * x[indices[k]]
+        out[i] = acc
+
+
+@numba.njit(cache=True)
+def csr_rmatvec(indptr, indices, data, y, out):
+    """``out = T^T y`` for a CSR matrix (scatter)."""
+    out[:] = 0.0
+    n = indptr.size - 1
+    for i in range(n):
+        yi = y[i]
+        if yi != 0.0:
+            for k in range(indptr[i], indptr[i + 1]):
+                out[indices[k]] += data[k] * yi
+
+
+@numba.njit(cache=True)
+def policy_matvec(indptr, indices, data, n_a, hard, actions, probs, x, out):
+    """``out = P_pi x``: for each state the policy-weighted rows of ``T``."""
+    n_s = out.size
+    for s in range(n_s):
+        acc = 0.0
+        if hard:
+            r = s * n_a + actions[s]
+            for k in range(indptr[r], indptr[r + 1]):
+                acc += data[k] * x[indices[k]]
+        else:
+            for a in range(n_a):
+                p = probs[s * n_a + a]
+                if p != 0.0:
+                    r = s * n_a + a
+                    row = 0.0
+                    for k in range(indptr[r], indptr[r + 1]):
+                        row += data[k] * x[indices[k]]
+                    acc += p * row
+        out[s] = acc
+
+
+@numba.njit(cache=True)
+def policy_rmatvec(indptr, indices, data, n_a, hard, actions, probs, y, out):
+    """``out = P_pi^T y`` (scatter over the policy-weighted rows of ``T``)."""
+    out[:] = 0.0
+    n_s = y.size
+    for s in range(n_s):
+        ys = y[s]
+        if ys == 0.0:
+            continue
+        if hard:
+            r = s * n_a + actions[s]
+            for k in range(indptr[r], indptr[r + 1]):
+                out[indices[k]] += data[k] * ys
+        else:
+            for a in range(n_a):
+                p = probs[s * n_a + a] * ys
+                if p != 0.0:
+                    r = s * n_a + a
+                    for k in range(indptr[r], indptr[r + 1]):
+                        out[indices[k]] += data[k] * p
+
+
+@numba.njit(cache=True)
+def apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, x, out):
+    """``out = (I - gamma P_pi) x`` or its transpose."""
+    if transpose:
+        policy_rmatvec(indptr, indices, data, n_a, hard, actions, probs, x, out)
+    else:
+        policy_matvec(indptr, indices, data, n_a, hard, actions, probs, x, out)
+    for i in range(x.size):
+        out[i] = x[i] - gamma * out[i]
+
+
+@numba.njit(cache=True)
+def dense_policy_matrix(indptr, indices, data, n_a, hard, actions, probs, gamma, out):
+    """Write ``I - gamma P_pi`` into ``out`` (row-major, ``S * S``)."""
+    n_s = actions.size if hard else probs.size // n_a
+    out[: n_s * n_s] = 0.0
+    for s in range(n_s):
+        base = s * n_s
+        if hard:
+            r = s * n_a + actions[s]
+            for k in range(indptr[r], indptr[r + 1]):
+                out[base + indices[k]] -= gamma * data[k]
+        else:
+            for a in range(n_a):
+                p = probs[s * n_a + a]
+                if p != 0.0:
+                    r = s * n_a + a
+                    for k in range(indptr[r], indptr[r + 1]):
+                        out[base + indices[k]] -= gamma * p * data[k]
+        out[base + s] += 1.0
+
+
+# ---------------------------------------------------------------------- dense LU (no pivoting)
+@numba.njit(cache=True)
+def dense_lu_inplace(a, n):
+    """LU without pivoting of the row-major ``n x n`` matrix in ``a`` (unit-diagonal L).
+
+    Stable for row diagonally dominant matrices such as ``I - gamma P`` (dominance is
+    inherited by every Schur complement, so the pivots stay away from zero).
+    """
+    for k in range(n):
+        piv = a[k * n + k]
+        inv = 1.0 / piv
+        for i in range(k + 1, n):
+            lik = a[i * n + k]
+            if lik != 0.0:
+                lik *= inv
+                a[i * n + k] = lik
+                ri = i * n
+                rk = k * n
+                for j in range(k + 1, n):
+                    a[ri + j] -= lik * a[rk + j]
+
+
+@numba.njit(cache=True)
+def dense_lu_solve(a, n, b, out, transpose):
+    """Solve with the factor from :func:`dense_lu_inplace` (``out`` may alias ``b``)."""
+    for i in range(n):
+        out[i] = b[i]
+    if not transpose:
+        for i in range(n):  # L (unit) forward
+            acc = out[i]
+            ri = i * n
+            for j in range(i):
+                acc -= a[ri + j] * out[j]
+            out[i] = acc
+        for i in range(n - 1, -1, -1):  # U backward
+            acc = out[i]
+            ri = i * n
+            for j in range(i + 1, n):
+                acc -= a[ri + j] * out[j]
+            out[i] = acc / a[ri + i]
+    else:
+        for j in range(n):  # U^T forward (column j of U is row j of U^T)
+            xj = out[j] / a[j * n + j]
+            out[j] = xj
+            if xj != 0.0:
+                rj = j * n
+                for i in range(j + 1, n):
+                    out[i] -= a[rj + i] * xj
+        for j in range(n - 1, -1, -1):  # L^T backward (unit)
+            xj = out[j]
+            if xj != 0.0:
+                rj = j * n
+                for i in range(j):
+                    out[i] -= a[rj + i] * xj
+
+
+# ---------------------------------------------------------------------- sparse ILU
+@numba.njit(cache=True)
+def policy_matrix_csr(indptr, indices, data, n_a, hard, actions, probs, gamma, n_s):
+    """CSR pointers, columns and values of ``M = I - gamma P_pi`` (diagonal always stored)."""
+    mark = np.full(n_s, -1, dtype=np.int64)
+    pos = np.zeros(n_s, dtype=np.int64)
+    nnz = 0
+    for s in range(n_s):  # count
+        mark[s] = s
+        nnz += 1
+        for a in range(n_a):
+            if hard:
+                if a != actions[s]:
+                    continue
+            elif probs[s * n_a + a] == 0.0:
+                continue
+            r = s * n_a + a
+            for k in range(indptr[r], indptr[r + 1]):
+                j = indices[k]
+                if mark[j] != s:
+                    mark[j] = s
+                    nnz += 1
+    mp = np.zeros(n_s + 1, dtype=np.int64)
+    mi = np.empty(nnz, dtype=np.int64)
+    mx = np.empty(nnz)
+    mark[:] = -1
+    k_out = 0
+    for s in range(n_s):
+        mark[s] = s
+        pos[s] = k_out
+        mi[k_out] = s
+        mx[k_out] = 1.0
+        k_out += 1
+        for a in range(n_a):
+            if hard:
+                if a != actions[s]:
+                    continue
+                p = 1.0
+            else:
+                p = probs[s * n_a + a]
+                if p == 0.0:
+                    continue
+            r = s * n_a + a
+            for k in range(indptr[r], indptr[r + 1]):
+                j = indices[k]
+                if mark[j] != s:
+                    mark[j] = s
+                    pos[j] = k_out
+                    mi[k_out] = j
+                    mx[k_out] = 0.0
+                    k_out += 1
+                mx[pos[j]] -= gamma * p * data[k]
+        mp[s + 1] = k_out
+    return mp, mi, mx
+
+
+@numba.njit(cache=True)
+def _heap_push(heap, size, value):
+    i = size
+    heap[i] = value
+    while i > 0:
+        parent = (i - 1) // 2
+        if heap[parent] <= heap[i]:
+            break
+        heap[parent], heap[i] = heap[i], heap[parent]
+        i = parent
+    return size + 1
+
+
+@numba.njit(cache=True)
+def _heap_pop(heap, size):
+    top = heap[0]
+    size -= 1
+    heap[0] = heap[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        child = left
+        if left + 1 < size and heap[left + 1] < heap[left]:
+            child = left + 1
+        if heap[i] <= heap[child]:
+            break
+        heap[i], heap[child] = heap[child], heap[i]
+        i = child
+    return top, size
+
+
+@numba.njit(cache=True)
+def _grow(a, need):
+    if need <= a.size:
+        return a
+    out = np.empty(max(need, 2 * a.size), dtype=a.dtype)
+    out[: a.size] = a
+    return out
+
+
+@numba.njit(cache=True)
+def ilut(mp, mi, mx, n, drop):
+    """Incomplete LU of the CSR matrix ``M`` with threshold dropping (Saad's ILUT).
+
+    Row ``i`` is eliminated against the rows of ``U`` above it in increasing column order;
+    multipliers and fill smaller than ``drop`` times the row's 2-norm are dropped (the
+    diagonal never). ``drop = 0`` gives the exact LU without pivoting.
+
+    Returns
+    -------
+    lp, li, lx : CSR of the unit lower factor (diagonal not stored)
+    up, ui, ux, ud : CSR of the strictly upper factor, and the diagonal
+    work : number of multiply-adds (to price a factorisation against solves)
+    """
+    cap = 2 * mx.size + n
+    lp = np.zeros(n + 1, dtype=np.int64)
+    li = np.empty(cap, dtype=np.int64)
+    lx = np.empty(cap)
+    up = np.zeros(n + 1, dtype=np.int64)
+    ui = np.empty(cap, dtype=np.int64)
+    ux = np.empty(cap)
+    ud = np.empty(n)
+    w = np.zeros(n)
+    mark = np.full(n, -1, dtype=np.int64)
+    cols = np.empty(n, dtype=np.int64)
+    heap = np.empty(n, dtype=np.int64)
+    nl = 0
+    nu = 0
+    work = 0
+    for i in range(n):
+        nz = 0
+        hsize = 0
+        norm = 0.0
+        for k in range(mp[i], mp[i + 1]):
+            j = mi[k]
+            w[j] = mx[k]
+            mark[j] = i
+            cols[nz] = j
+            nz += 1
+            norm += mx[k] * mx[k]
+            if j < i:
+                hsize = _heap_push(heap, hsize, j)
+        thresh = drop * np.sqrt(norm)
+        while hsize > 0:
+            k, hsize = _heap_pop(heap, hsize)
+            wk = w[k]
+            if wk == 0.0:
+                continue
+            wk /= ud[k]
+            if abs(wk) < thresh:
+                w[k] = 0.0
+                continue
+            w[k] = wk
+            for p in range(up[k], up[k + 1]):
+                j = ui[p]
+                if mark[j] != i:
+                    mark[j] = i
+                    w[j] = 0.0
+                    cols[nz] = j
+                    nz += 1
+                    if j < i:
+                        hsize = _heap_push(heap, hsize, j)
+                w[j] -= wk * ux[p]
+            work += up[k + 1] - up[k]
+        li = _grow(li, nl + nz)
+        lx = _grow(lx, nl + nz)
+        ui = _grow(ui, nu + nz)
+        ux = _grow(ux, nu + nz)
+        diag = 0.0
+        for t in range(nz):
+            j = cols[t]
+            x = w[j]
+            w[j] = 0.0
+            if j == i:
+                diag = x
+            elif x != 0.0 and abs(x) >= thresh:
+                if j < i:
+                    li[nl] = j
+                    lx[nl] = x
+                    nl += 1
+                else:
+                    ui[nu] = j
+                    ux[nu] = x
+                    nu += 1
+        ud[i] = diag
+        lp[i + 1] = nl
+        up[i + 1] = nu
+    return lp, li[:nl].copy(), lx[:nl].copy(), up, ui[:nu].copy(), ux[:nu].copy(), ud, work
+
+
+@numba.njit(cache=True)
+def ilu_solve(ints, floats, b, out, transpose):
+    """Apply the stored ILU factor's inverse: ``out = (L U)^{-1} b`` (or ``(L U)^{-T} b``)."""
+    lp = ints[I_LP]
+    li = ints[I_LI]
+    up = ints[I_UP]
+    ui = ints[I_UI]
+    lx = floats[F_LX]
+    ux = floats[F_UX]
+    ud = floats[F_UD]
+    n = b.size
+    if not transpose:
+        for i in range(n):  # L y = b
+            acc = b[i]
+            for p in range(lp[i], lp[i + 1]):
+                acc -= lx[p] * out[li[p]]
+            out[i] = acc
+        for i in range(n - 1, -1, -1):  # U x = y
+            acc = out[i]
+            for p in range(up[i], up[i + 1]):
+                acc -= ux[p] * out[ui[p]]
+            out[i] = acc / ud[i]
+    else:
+        for i in range(n):
+            out[i] = b[i]
+        for i in range(n):  # U^T z = b (scatter along the rows of U)
+            zi = out[i] / ud[i]
+            out[i] = zi
+            if zi != 0.0:
+                for p in range(up[i], up[i + 1]):
+                    out[ui[p]] -= ux[p] * zi
+        for i in range(n - 1, -1, -1):  # L^T x = z
+            xi = out[i]
+            if xi != 0.0:
+                for p in range(lp[i], lp[i + 1]):
+                    out[li[p]] -= lx[p] * xi
+
+
+@numba.njit(cache=True)
+def apply_factor(ints, floats, b, out, transpose):
+    """Apply the stored factor's inverse (dense LU or sparse ILU) to ``b``."""
+    meta = floats[F_META]
+    if meta[M_FACTOR_KIND] == FACTOR_DENSE:
+        dense_lu_solve(floats[F_DENSE_LU], b.size, b, out, transpose)
+    else:
+        ilu_solve(ints, floats, b, out, transpose)
+
+
+@numba.njit(cache=True)
+def with_factor(ints, floats, lp, li, up, ui, lx, ux, ud):
+    """The state tuples with the sparse factor's arrays replaced."""
+    new_ints = (
+        ints[I_ACTIONS],
+        lp,
+        li,
+        up,
+        ui,
+        ints[I_F_ACTIONS],
+        ints[I_T_INDPTR],
+        ints[I_T_INDICES],
+    )
+    new_floats = (
+        floats[F_V],
+        floats[F_Q],
+        floats[F_Y],
+        floats[F_META],
+        lx,
+        ux,
+        ud,
+        floats[F_DENSE_LU],
+        floats[F_F_PROBS],
+        floats[F_T_DATA],
+        floats[F_POLICY],
+        floats[F_KEEP],
+    )
+    return new_ints, new_floats
+
+
+# ---------------------------------------------------------------------- GMRES
+@numba.njit(cache=True)
+def _inf_norm(x):
+    m = 0.0
+    for i in range(x.size):
+        a = abs(x[i])
+        if a > m:
+            m = a
+    return m
+
+
+@numba.njit(cache=True)
+def _residual(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, b, x, r, w):
+    """``r = b - M x``; returns ``(|r|_inf, rounding floor of |r|_inf)``.
+
+    The floor is what rounding alone leaves in the residual,
+    ``16 eps max_i (|b| + |x| + gamma |P| |x|)_i``: no solver gets below it, so asking for
+    less would never stop (the adjoint's column sums of ``P`` can be large).
+    """
+    n = b.size
+    apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, x, w)
+    for i in range(n):
+        r[i] = b[i] - w[i]
+    for i in range(n):
+        w[i] = abs(x[i])
+    if transpose:
+        policy_rmatvec(indptr, indices, data, n_a, hard, actions, probs, w, r[n:])
+    else:
+        policy_matvec(indptr, indices, data, n_a, hard, actions, probs, w, r[n:])
+    rmax = 0.0
+    fmax = 0.0
+    for i in range(n):
+        a = abs(r[i])
+        if a > rmax:
+            rmax = a
+        f = abs(b[i]) + w[i] + gamma * r[n + i]
+        if f > fmax:
+            fmax = f
+    return rmax, 16.0 * _EPS * fmax
+
+
+@numba.njit(cache=True)
+def gmres(
+    indptr,
+    indices,
+    data,
+    n_a,
+    hard,
+    actions,
+    probs,
+    gamma,
+    transpose,
+    ints,
+    floats,
+    b,
+    x,
+    tol,
+    max_cycles,
+):
+    """Right-preconditioned restarted GMRES for ``M x = b`` (or ``M^T x = b``).
+
+    The preconditioner is the stored factor (of an earlier policy). ``x`` holds the initial
+    guess and receives the solution. Converged means a sup-norm residual of at most
+    ``max(tol, rounding floor)``; at most ``max_cycles`` restart cycles of
+    :data:`GMRES_RESTART` iterations are run.
+
+    Returns
+    -------
+    (iterations, converged)
+    """
+    n = b.size
+    m = min(GMRES_RESTART, n)
+    basis = np.empty((m + 1, n))
+    hess = np.zeros((m + 1, m))
+    cs = np.zeros(m)
+    sn = np.zeros(m)
+    g = np.zeros(m + 1)
+    yk = np.zeros(m)
+    r = np.empty(2 * n)
+    w = np.empty(n)
+    z = np.empty(n)
+    total = 0
+    for cycle in range(max_cycles + 1):
+        rnorm, floor = _residual(
+            indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, b, x, r, w
+        )
+        target = max(tol, floor)
+        if rnorm <= target:
+            return total, True
+        if cycle == max_cycles:
+            break
+        beta = np.sqrt(np.dot(r[:n], r[:n]))
+        for i in range(n):
+            basis[0, i] = r[i] / beta
+        g[:] = 0.0
+        g[0] = beta
+        hess[:, :] = 0.0
+        k = 0
+        for j in range(m):
+            apply_factor(ints, floats, basis[j], z, transpose)
+            apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, z, w)
+            total += 1
+            for i in range(j + 1):  # modified Gram-Schmidt
+                h = np.dot(w, basis[i])
+                hess[i, j] = h
+                for t in range(n):
+                    w[t] -= h * basis[i, t]
+            hn = np.sqrt(np.dot(w, w))
+            hess[j + 1, j] = hn
+            for i in range(j):
+                tmp = cs[i] * hess[i, j] + sn[i] * hess[i + 1, j]
+                hess[i + 1, j] = -sn[i] * hess[i, j] + cs[i] * hess[i + 1, j]
+                hess[i, j] = tmp
+            d = np.hypot(hess[j, j], hess[j + 1, j])
+            if d == 0.0:
+                break
+            cs[j] = hess[j, j] / d
+            sn[j] = hess[j + 1, j] / d
+            hess[j, j] = d
+            hess[j + 1, j] = 0.0
+            g[j + 1] = -sn[j] * g[j]
+            g[j] = cs[j] * g[j]
+            k = j + 1
+            # The 2-norm estimate bounds the sup-norm. It keeps falling past the rounding
+            # floor of the true residual, so this stop is always reached; the true residual
+            # (checked against max(tol, floor) at the next cycle) then decides.
+            est = abs(g[j + 1])
+            if est <= target or hn == 0.0:
+                break
+            for t in range(n):
+                basis[j + 1, t] = w[t] / hn
+        # back substitution for the Krylov coefficients, then x += M0^{-1} V y
+        for i in range(k - 1, -1, -1):
+            acc = g[i]
+            for t in range(i + 1, k):
+                acc -= hess[i, t] * yk[t]
+            yk[i] = acc / hess[i, i]
+        w[:] = 0.0
+        for i in range(k):
+            c = yk[i]
+            for t in range(n):
+                w[t] += c * basis[i, t]
+        apply_factor(ints, floats, w, z, transpose)
+        for t in range(n):
+            x[t] += z[t]
+    return total, False
+
+
+# ---------------------------------------------------------------------- Bellman pieces
+@numba.njit(cache=True)
+def soft_values(q, n_s, n_a, beta, out):
+    """``out[s] = (1 / beta) logsumexp(beta q[s, :])`` (``q`` flat, row-major)."""
+    for s in range(n_s):
+        mx = q[s * n_a]
+        for a in range(1, n_a):
+            if q[s * n_a + a] > mx:
+                mx = q[s * n_a + a]
+        acc = 0.0
+        for a in range(n_a):
+            acc += np.exp(beta * (q[s * n_a + a] - mx))
+        out[s] = mx + np.log(acc) / beta
+
+
+@numba.njit(cache=True)
+def boltzmann(q, n_s, n_a, beta, out):
+    """Boltzmann policy of ``q`` (flat) into ``out`` (flat)."""
+    for s in range(n_s):
+        mx = q[s * n_a]
+        for a in range(1, n_a):
+            if q[s * n_a + a] > mx:
+                mx = q[s * n_a + a]
+        tot = 0.0
+        for a in range(n_a):
+            e = np.exp(beta * (q[s * n_a + a] - mx))
+            out[s * n_a + a] = e
+            tot += e
+        for a in range(n_a):
+            out[s * n_a + a] /= tot
+
+
+@numba.njit(cache=True)
+def argmax_rows(q, n_s, n_a, out):
+    for s in range(n_s):
+        best = 0
+        mx = q[s * n_a]
+        for a in range(1, n_a):
+            if q[s * n_a + a] > mx:
+                mx = q[s * n_a + a]
+                best = a
+        out[s] = best
+
+
+@numba.njit(cache=True)
+def one_hot(actions, n_a, out):
+    out[:] = 0.0
+    for s in range(actions.size):
+        out[s * n_a + actions[s]] = 1.0
