@@ -7,7 +7,8 @@ Usage::
                                                   [--backends c numba jax] [--runs 3]
     python benchmarks/bench_backends.py posterior [--sides 5 10 20]
                                                   [--samplers pymc nutpie numpyro blackjax
-                                                   metropolis] [--bellman soft] [--runs 1]
+                                                   metropolis valuewalk policywalk]
+                                                  [--bellman soft] [--runs 3]
     python benchmarks/bench_backends.py all       (both, then the scaling fits)
 
 Writes ``benchmarks/results/backends.json`` (``--json``) with every number printed; running
@@ -23,7 +24,11 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
 2. Posterior quality per second: minimum bulk ESS over the reward dimensions per second of
    sampling and per second including compilation, max r_hat and divergences, for PyMC's
    NUTS, nutpie, numpyro (vectorised chains), blackjax and Metropolis.
-3. (PolicyWalk baseline: another benchmark.)
+3. Against the field's baseline: PolicyWalk (``pymc_birl.PolicyWalk``, the grid-walk MH of
+   Ramachandran & Amir 2007 with warm-started policy iteration) on the same problems in the
+   same run, and ``x_policywalk``, the ratio of each sampler's ESS/s to PolicyWalk's
+   (median over runs of the per-run ratio). ValueWalk (PyMC NUTS on the value
+   parametrisation) is a row too.
 4. Scaling: least-squares exponents of time per gradient and of ESS/s against the number
    of states.
 
@@ -294,6 +299,29 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         total = time.perf_counter() - start
         sampling = float(idata.posterior.attrs.get("sampling_time", total))
         return idata, total, sampling, total - sampling
+    if sampler in ("policywalk", "valuewalk"):
+        # PolicyWalk (Ramachandran & Amir 2007; pymc_birl.PolicyWalk, warm-started policy
+        # iteration, MH on the posterior ratio with the model's own prior) on the box
+        # [-3, 3]^n of grid step 0.25; ValueWalk: PyMC NUTS on the value parametrisation
+        # with a dense mass matrix (see docs/samplers.md)
+        from pymc_birl import PolicyWalk
+
+        start = time.perf_counter()
+        with model:
+            if sampler == "policywalk":
+                step = PolicyWalk([model["reward"]], delta=0.25, r_max=3.0)
+                extra = {"step": step}
+            else:
+                extra = {"init": "jitter+adapt_full"}
+            idata = pm.sample(
+                cores=min(chains, os.cpu_count() or 1),
+                **common,
+                **extra,
+                compute_convergence_checks=False,
+            )
+        total = time.perf_counter() - start
+        sampling = float(idata.posterior.attrs.get("sampling_time", total))
+        return idata, total, sampling, total - sampling
     if sampler == "nutpie":
         import nutpie
 
@@ -333,32 +361,45 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
 
 
 def bench_posterior(args) -> list[dict]:
+    """Every sampler on the same problems; runs are interleaved (run -> sampler), so that the
+    ratios against PolicyWalk come from the same run of the same problem."""
     rows = []
     limits = dict(item.split("=") for item in args.sampler_max_states)
     for side in args.sides:
+        samplers = []
         for sampler in args.samplers:
             if side * side > int(limits.get(sampler, 10**9)):
                 reason = f"skipped above {limits[sampler]} states (--sampler-max-states)"
                 print(f"{side}x{side} {sampler}: {reason}")
                 rows.append({"states": side * side, "sampler": sampler, "skipped": reason})
-                continue
-            per_run = []
-            for run in range(args.runs):
-                mdp, demos = problem(side, 0.9, seed=run)
-                model = build_birl_model(mdp, demos, beta=5.0, bellman=args.bellman)
-                draws = args.draws * (4 if sampler == "metropolis" else 1)
-                tune = args.tune * (4 if sampler == "metropolis" else 1)
+            else:
+                samplers.append(sampler)
+        per_run: dict[str, list[dict]] = {s: [] for s in samplers}
+        for run in range(args.runs):
+            mdp, demos = problem(side, 0.9, seed=run)
+            for sampler in list(samplers):
+                parametrization = "value" if sampler == "valuewalk" else "reward"
+                model = build_birl_model(
+                    mdp, demos, beta=5.0, bellman=args.bellman, parametrization=parametrization
+                )
+                draws, tune = args.draws, args.tune
+                if sampler == "metropolis":
+                    draws, tune = 4 * draws, 4 * tune
+                if sampler == "policywalk":
+                    draws, tune = args.walk_steps, args.walk_steps // 10
                 try:
                     idata, total, sampling, compile_s = _sample(
                         model, sampler, draws, tune, args.chains, seed=run
                     )
                 except ImportError as err:
                     print(f"{sampler}: skipped ({err})")
-                    break
+                    samplers.remove(sampler)
+                    continue
                 s = _summaries(idata)
-                per_run.append(
+                per_run[sampler].append(
                     {
                         **s,
+                        "draws": draws,
                         "total_s": total,
                         "sampling_s": sampling,
                         "compile_s": compile_s,
@@ -366,25 +407,34 @@ def bench_posterior(args) -> list[dict]:
                         "ess_per_s_total": s["ess_min"] / total,
                     }
                 )
-                print(f"{side}x{side} {sampler} run {run}: {per_run[-1]}", flush=True)
-            if not per_run:
+                print(f"{side}x{side} {sampler} run {run}: {per_run[sampler][-1]}", flush=True)
+        baseline = per_run.get("policywalk", [])
+        for sampler in samplers:
+            runs = per_run[sampler]
+            if not runs:
                 continue
             row = {
                 "states": side * side,
                 "sampler": sampler,
                 "bellman": args.bellman,
-                "draws": draws,
                 "chains": args.chains,
+                "runs": len(runs),
             }
-            for key in per_run[0]:
-                row[key] = statistics.median(r[key] for r in per_run)
+            for key in runs[0]:
+                row[key] = statistics.median(r[key] for r in runs)
+            if baseline and sampler != "policywalk":
+                row["x_policywalk"] = statistics.median(
+                    r["ess_per_s"] / b["ess_per_s"] for r, b in zip(runs, baseline, strict=False)
+                )
             rows.append(row)
     cols = [
         "states",
         "sampler",
+        "draws",
         "ess_min",
         "ess_per_s",
         "ess_per_s_total",
+        "x_policywalk",
         "sampling_s",
         "compile_s",
         "rhat_max",
@@ -466,12 +516,14 @@ def main() -> None:
         "--jax-max-states", type=int, default=10_000, help="skip JAX above this many states"
     )
     parser.add_argument(
-        "--samplers", nargs="+", default=["pymc", "nutpie", "numpyro", "blackjax", "metropolis"]
+        "--samplers",
+        nargs="+",
+        default=["pymc", "nutpie", "numpyro", "blackjax", "metropolis", "valuewalk", "policywalk"],
     )
     parser.add_argument(
         "--sampler-max-states",
         nargs="*",
-        default=["numpyro=100", "blackjax=100", "metropolis=100"],
+        default=["numpyro=100", "blackjax=100", "metropolis=100", "policywalk=100"],
         help="SAMPLER=N: skip a sampler above N states (JAX has no warm starts: on a CPU "
         "its 20x20 posterior takes hours; Metropolis needs far more draws)",
     )
@@ -480,6 +532,9 @@ def main() -> None:
     parser.add_argument("--tune", type=int, default=1000)
     parser.add_argument("--chains", type=int, default=4)
     parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument(
+        "--walk-steps", type=int, default=20000, help="PolicyWalk steps per chain (tune: 10%%)"
+    )
     parser.add_argument("--json", default="benchmarks/results/backends.json")
     args = parser.parse_args()
     load_start = os.getloadavg()

@@ -21,7 +21,17 @@ __all__ = ["BIRL", "FIT_METHODS"]
 
 _log = logging.getLogger("pymc_birl")
 
-FIT_METHODS = ("nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk", "advi", "map")
+FIT_METHODS = (
+    "auto",
+    "nuts",
+    "nutpie",
+    "numpyro",
+    "blackjax",
+    "metropolis",
+    "policywalk",
+    "advi",
+    "map",
+)
 _MODEL_OPTIONS = tuple(
     name
     for name, p in inspect.signature(build_birl_model).parameters.items()
@@ -72,7 +82,7 @@ class BIRL:
     # ------------------------------------------------------------------ fitting
     def fit(
         self,
-        method: str = "nuts",
+        method: str = "auto",
         *,
         random_seed: Any = None,
         progressbar: bool = True,
@@ -82,8 +92,12 @@ class BIRL:
 
         Parameters
         ----------
-        method : {"nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk",
+        method : {"auto", "nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk",
                   "advi", "map"}
+            ``"auto"`` (default): the fastest NUTS installed, from
+            :func:`pymc_birl.backends.default_sampler` (nutpie if installed, numpyro on a GPU
+            for large MDPs, else PyMC's NUTS); the method chosen is stored in
+            ``idata.posterior.attrs["birl_fit_method"]`` and in :attr:`fit_method`.
             ``"nuts"``: PyMC's NUTS; ``"nutpie"``/``"numpyro"``/``"blackjax"``: the external
             NUTS samplers (``pm.sample(nuts_sampler=...)``); ``"metropolis"``: PyMC's
             Metropolis; ``"policywalk"``: :class:`pymc_birl.PolicyWalk` (options ``delta``
@@ -98,6 +112,11 @@ class BIRL:
         """
         if method not in FIT_METHODS:
             raise ValueError(f"unknown method {method!r}; valid methods are {list(FIT_METHODS)}")
+        if method == "auto":
+            from pymc_birl.backends import default_sampler
+
+            chosen = default_sampler(self.mdp.n_states)
+            method = "nuts" if chosen == "pymc" else chosen
         opts = dict(sampler_options)
         with self.model:
             if method in ("nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk"):
@@ -108,6 +127,10 @@ class BIRL:
                 elif method == "policywalk":
                     opts.setdefault("step", self._policywalk_step(opts))
                 idata_kwargs = {"log_likelihood": True, **opts.pop("idata_kwargs", {})}
+                if method == "nutpie":
+                    # PyMC ignores idata_kwargs for nutpie (with a warning); the log
+                    # likelihood is computed below instead
+                    idata_kwargs = None
                 idata = pm.sample(
                     random_seed=random_seed,
                     progressbar=progressbar,

@@ -101,3 +101,30 @@ def test_save_refuses_unserialisable_options(problem, tmp_path):
     birl.fit(method="map", progressbar=False)
     with pytest.raises(TypeError, match="cannot be saved"):
         birl.save(tmp_path / "x.nc")
+
+
+@pytest.mark.parametrize("method", ["nutpie", "numpyro", "blackjax"])
+def test_fit_with_external_nuts_samplers(problem, method):
+    """The external NUTS samplers run through the numba / JAX implementations of the Op and
+    return the same InferenceData layout, log likelihood included."""
+    pytest.importorskip(method)
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=4.0, bellman="soft")
+    idata = birl.fit(method=method, random_seed=2, progressbar=False, draws=40, tune=40, chains=1)
+    assert {"posterior", "log_likelihood", "observed_data"} <= set(idata.groups())
+    assert idata.posterior["reward"].dims == ("chain", "draw", "state")
+    assert idata.posterior["reward"].shape == (1, 40, mdp.n_states)
+    assert idata.log_likelihood["actions"].shape == (1, 40, demos.n_steps)
+    assert idata.posterior.attrs["birl_fit_method"] == method
+    assert np.isfinite(idata.posterior["reward"].values).all()
+
+
+def test_auto_method_uses_the_default_sampler(problem, monkeypatch):
+    """method="auto" asks pymc_birl.backends.default_sampler and records its choice."""
+    import pymc_birl.backends as backends
+
+    mdp, demos = problem
+    monkeypatch.setattr(backends, "default_sampler", lambda n_states=None: "pymc")
+    birl = BIRL(mdp, demos, beta=4.0)
+    idata = birl.fit(random_seed=1, progressbar=False, **FAST)
+    assert birl.fit_method == "nuts" and idata.posterior.attrs["birl_fit_method"] == "nuts"
