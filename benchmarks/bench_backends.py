@@ -23,7 +23,8 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
    sweeps' worth the evaluation costs.
 2. Posterior quality per second: minimum bulk ESS over the reward dimensions per second of
    sampling and per second including compilation, max r_hat and divergences, for PyMC's
-   NUTS, nutpie, numpyro (vectorised chains), blackjax and Metropolis.
+   NUTS, nutpie (diagonal and low-rank mass matrix), numpyro (vectorised chains), blackjax
+   and Metropolis.
 3. Against the field's baseline: PolicyWalk (``pymc_birl.PolicyWalk``, the grid-walk MH of
    Ramachandran & Amir 2007 with warm-started policy iteration) on the same problems in the
    same run, and ``x_policywalk``, the ratio of each sampler's ESS/s to PolicyWalk's
@@ -322,7 +323,7 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         total = time.perf_counter() - start
         sampling = float(idata.posterior.attrs.get("sampling_time", total))
         return idata, total, sampling, total - sampling
-    if sampler == "nutpie":
+    if sampler in ("nutpie", "nutpie_lowrank"):
         import nutpie
 
         start = time.perf_counter()
@@ -337,6 +338,7 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
             seed=seed,
             cores=min(chains, os.cpu_count() or 1),
             progress_bar=False,
+            low_rank_modified_mass_matrix=sampler == "nutpie_lowrank",
         )
         sampling = time.perf_counter() - start
         return idata, compile_s + sampling, sampling, compile_s
@@ -518,7 +520,16 @@ def main() -> None:
     parser.add_argument(
         "--samplers",
         nargs="+",
-        default=["pymc", "nutpie", "numpyro", "blackjax", "metropolis", "valuewalk", "policywalk"],
+        default=[
+            "pymc",
+            "nutpie",
+            "nutpie_lowrank",
+            "numpyro",
+            "blackjax",
+            "metropolis",
+            "valuewalk",
+            "policywalk",
+        ],
     )
     parser.add_argument(
         "--sampler-max-states",

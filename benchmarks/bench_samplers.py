@@ -60,6 +60,22 @@ def run_method(method: str, mdp, demos, beta, prior_scale, seed, draws, walk_ste
     if method == "nuts":
         with build_birl_model(mdp, demos, **opts):
             idata = pm.sample(draws, tune=draws, random_seed=seed, **sample)
+    elif method == "nutpie":
+        import nutpie
+
+        compiled = nutpie.compile_pymc_model(build_birl_model(mdp, demos, **opts))
+        t0 = time.perf_counter()
+        idata = nutpie.sample(
+            compiled,
+            draws=draws,
+            tune=draws,
+            chains=2,
+            cores=2,
+            seed=seed,
+            progress_bar=False,
+            low_rank_modified_mass_matrix=True,
+        )
+        idata.posterior.attrs["sampling_time"] = time.perf_counter() - t0
     elif method == "valuewalk":
         with build_birl_model(mdp, demos, parametrization="value", **opts):
             # values are strongly correlated: a dense mass matrix (see docs/samplers.md)
@@ -90,7 +106,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--case", choices=["gridworld", "valuewalk-paper"], default="gridworld")
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 10])
-    parser.add_argument("--methods", nargs="+", default=["nuts", "valuewalk", "policywalk"])
+    parser.add_argument(
+        "--methods", nargs="+", default=["nuts", "nutpie", "valuewalk", "policywalk"]
+    )
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--draws", type=int, default=500)
     parser.add_argument("--walk-steps", type=int, default=20000)
