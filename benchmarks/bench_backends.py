@@ -43,6 +43,7 @@ load average at the start and the end is recorded.
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import json
 import os
@@ -62,7 +63,10 @@ from pymc_birl import build_birl_model, envs, simulate_demonstrations  # noqa: E
 # ---------------------------------------------------------------------- problems
 
 
+@functools.lru_cache(maxsize=4)
 def problem(side: int, discount: float, *, seed: int = 0, sparse: bool = True):
+    """A square gridworld and 50 Boltzmann(beta=5) demonstration trajectories (cached: at
+    10^5 states simulating the expert costs minutes)."""
     mdp = envs.gridworld(side, side, slip=0.1, discount=discount, sparse=sparse)
     true = np.zeros(mdp.n_states)
     true[-1] = 1.0
@@ -165,8 +169,10 @@ def bench_op_one(side: int, discount: float, backend: str, *, seed: int = 0) -> 
     compile_s = time.perf_counter() - start
     steps = rng.normal(scale=1e-3, size=(64, n))
     number = 20 if n <= 1600 else (8 if n <= 10_000 else 3)
+    repeat = 3
     if backend == "c" and n > 10_000:
-        number = 2
+        # the C backend's cold solve at 10^5 states takes about a minute: one repeat
+        number, repeat = 1, 1
     if backend == "jax" and n > 1600:
         number = 2
     # warm: a short random walk first, so that the warm-start state is in its steady regime
@@ -179,7 +185,7 @@ def bench_op_one(side: int, discount: float, backend: str, *, seed: int = 0) -> 
 
     for _ in range(3):
         warm()
-    t_warm = _common.median_time(warm, repeat=3, number=number)
+    t_warm = _common.median_time(warm, repeat=repeat, number=number)
     if backend == "jax":
         t_cold = t_warm
     else:
@@ -188,7 +194,7 @@ def bench_op_one(side: int, discount: float, backend: str, *, seed: int = 0) -> 
             clear()
             fn(x + steps[0])
 
-        t_cold = _common.median_time(cold, repeat=3, number=max(1, number // 4))
+        t_cold = _common.median_time(cold, repeat=repeat, number=max(1, number // 4))
     return {"compile_s": compile_s, "warm_ms": 1e3 * t_warm, "cold_ms": 1e3 * t_cold}
 
 
