@@ -99,7 +99,10 @@ class BIRL:
             for large MDPs, else PyMC's NUTS); the method chosen is stored in
             ``idata.posterior.attrs["birl_fit_method"]`` and in :attr:`fit_method`.
             ``"nuts"``: PyMC's NUTS; ``"nutpie"``/``"numpyro"``/``"blackjax"``: the external
-            NUTS samplers (``pm.sample(nuts_sampler=...)``); ``"metropolis"``: PyMC's
+            NUTS samplers (``pm.sample(nuts_sampler=...)``; nutpie gets its low-rank mass
+            matrix, ``low_rank_modified_mass_matrix=True``, up to
+            :data:`pymc_birl.backends.LOW_RANK_MAX_DIM` dimensions unless
+            ``nuts_sampler_kwargs`` says otherwise); ``"metropolis"``: PyMC's
             Metropolis; ``"policywalk"``: :class:`pymc_birl.PolicyWalk` (options ``delta``
             and ``r_max``; default ``r_max = 3 * prior_scale``, ``delta = r_max / 10``);
             ``"advi"``: mean-field ADVI (options ``n`` iterations, default 20000, and
@@ -131,6 +134,15 @@ class BIRL:
                     # PyMC ignores idata_kwargs for nutpie (with a warning); the log
                     # likelihood is computed below instead
                     idata_kwargs = None
+                    # the low-rank mass matrix: 3-4x the ESS/s of the diagonal one on 5x5
+                    # and 10x10 gridworlds (benchmarks/bench_backends.py posterior)
+                    from pymc_birl.backends import LOW_RANK_MAX_DIM
+
+                    nuts_kwargs = dict(opts.pop("nuts_sampler_kwargs", None) or {})
+                    n_dim = sum(int(np.size(v)) for v in self.model.initial_point().values())
+                    if n_dim <= LOW_RANK_MAX_DIM:
+                        nuts_kwargs.setdefault("low_rank_modified_mass_matrix", True)
+                    opts["nuts_sampler_kwargs"] = nuts_kwargs
                 idata = pm.sample(
                     random_seed=random_seed,
                     progressbar=progressbar,

@@ -128,3 +128,28 @@ def test_auto_method_uses_the_default_sampler(problem, monkeypatch):
     birl = BIRL(mdp, demos, beta=4.0)
     idata = birl.fit(random_seed=1, progressbar=False, **FAST)
     assert birl.fit_method == "nuts" and idata.posterior.attrs["birl_fit_method"] == "nuts"
+
+
+def test_nutpie_gets_the_low_rank_mass_matrix(problem, monkeypatch):
+    """fit(method="nutpie") asks for nutpie's low-rank mass matrix unless told otherwise."""
+    import pymc as pm
+
+    seen = []
+
+    class _Stop(Exception):
+        pass
+
+    def spy(**kwargs):
+        seen.append(kwargs)
+        raise _Stop
+
+    monkeypatch.setattr(pm, "sample", spy)
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=4.0)
+    with pytest.raises(_Stop):
+        birl.fit(method="nutpie")
+    assert seen[-1]["nuts_sampler"] == "nutpie"
+    assert seen[-1]["nuts_sampler_kwargs"] == {"low_rank_modified_mass_matrix": True}
+    with pytest.raises(_Stop):
+        birl.fit(method="nutpie", nuts_sampler_kwargs={"low_rank_modified_mass_matrix": False})
+    assert seen[-1]["nuts_sampler_kwargs"] == {"low_rank_modified_mass_matrix": False}
