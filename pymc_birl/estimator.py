@@ -92,12 +92,13 @@ class BIRL:
 
         Parameters
         ----------
-        method : {"auto", "nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk",
-                  "advi", "map"}
+        method : str, default "auto"
+            One of ``"auto"``, ``"nuts"``, ``"nutpie"``, ``"numpyro"``, ``"blackjax"``,
+            ``"metropolis"``, ``"policywalk"``, ``"advi"``, ``"map"``.
             ``"auto"`` (default): the fastest NUTS installed, from
             :func:`pymc_birl.backends.default_sampler` (nutpie if installed, numpyro on a GPU
             for large MDPs, else PyMC's NUTS); the method chosen is stored in
-            ``idata.posterior.attrs["birl_fit_method"]`` and in :attr:`fit_method`.
+            ``idata.posterior.attrs["birl_fit_method"]`` and in ``fit_method``.
             ``"nuts"``: PyMC's NUTS; ``"nutpie"``/``"numpyro"``/``"blackjax"``: the external
             NUTS samplers (``pm.sample(nuts_sampler=...)``; nutpie gets its low-rank mass
             matrix, ``low_rank_modified_mass_matrix=True``, up to

@@ -20,7 +20,7 @@ _LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_toleranc
 
 
 def upper_envelope(vectors: Any, beliefs: Any) -> np.ndarray:
-    """``max_alpha b . alpha`` for each belief ``b`` (rows of ``beliefs``)."""
+    """``max_alpha b @ alpha`` for each belief ``b`` (rows of ``beliefs``)."""
     v = np.asarray(vectors, dtype=float)
     b = np.atleast_2d(np.asarray(beliefs, dtype=float))
     return (b @ v.T).max(axis=1)
