@@ -5,17 +5,6 @@ import numpy as np
 from pymc_birl import planning as P
 
 
-def central_diff(f, x, eps=1e-6):
-    """Central finite differences of a scalar function (exact for piecewise-linear f)."""
-    x = np.asarray(x, dtype=float)
-    g = np.zeros_like(x)
-    for idx in np.ndindex(x.shape):
-        d = np.zeros_like(x)
-        d[idx] = eps
-        g[idx] = (f(x + d) - f(x - d)) / (2 * eps)
-    return g
-
-
 def rel_err(a, b):
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-12))
