@@ -83,25 +83,14 @@ def _api_context() -> dict:
                     aliases.setdefault(modname, {})[name] = full
             else:
                 constants.setdefault(modname, []).append(name)
-    for modname, names in _EXTRA_CONSTANTS.items():
-        constants.setdefault(modname, []).extend(names)
     return {"api_constants": constants, "api_aliases": aliases}
 
 
-# Module attributes that docstrings reference although they are not in their module's
-# __all__ (so autosummary would not document them).
-_EXTRA_CONSTANTS = {"pymc_birl.backends": ["LOW_RANK_MAX_DIM"]}
 autosummary_context = _api_context()
 
 # Every cross-reference must resolve (with -W an unresolved one fails the build), including
 # the ones into other projects' documentation below.
 nitpicky = True
-nitpick_ignore = [
-    # a private module (numba kernels) that a public docstring names; not documented here
-    ("py:mod", "pymc_birl.backends._numba_kernels"),
-    # an instance attribute (BIRL.fit_method) that the class docstring does not document
-    ("py:attr", "fit_method"),
-]
 
 # --------------------------------------------------------------------------- intersphinx
 # CI and the developers' machines reach package registries only, not the web, and the build

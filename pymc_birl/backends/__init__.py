@@ -53,6 +53,7 @@ __all__ = [
     "default_sampler",
     "sample",
     "clear_cache",
+    "LOW_RANK_MAX_DIM",
     "register_numba",
     "register_jax",
 ]
