@@ -65,13 +65,20 @@ from pymc_birl import build_birl_model, envs, simulate_demonstrations  # noqa: E
 
 @functools.lru_cache(maxsize=4)
 def problem(side: int, discount: float, *, seed: int = 0, sparse: bool = True):
-    """A square gridworld and 50 Boltzmann(beta=5) demonstration trajectories (cached: at
-    10^5 states simulating the expert costs minutes)."""
+    """A square gridworld and 50 Boltzmann(beta=5) demonstration trajectories (cached).
+
+    The expert acts on the hard Q* up to 10^4 states. Above, it acts on the soft Q (Newton,
+    about 10 s at 10^5 states), because policy iteration from scratch for the hard Q* takes
+    more than 20 minutes there; the demonstrations only set which rows the likelihood reads.
+    """
     mdp = envs.gridworld(side, side, slip=0.1, discount=discount, sparse=sparse)
     true = np.zeros(mdp.n_states)
     true[-1] = 1.0
     true[mdp.state_labels.index((side // 2, side // 2))] = -1.0
-    demos = simulate_demonstrations(mdp, true, beta=5.0, n_trajectories=50, horizon=10, rng=seed)
+    expert = "soft" if mdp.n_states > 20_000 else "hard"
+    demos = simulate_demonstrations(
+        mdp, true, beta=5.0, n_trajectories=50, horizon=10, rng=seed, bellman=expert
+    )
     return mdp, demos
 
 

@@ -60,10 +60,15 @@ def run_method(method: str, mdp, demos, beta, prior_scale, seed, draws, walk_ste
     if method == "nuts":
         with build_birl_model(mdp, demos, **opts):
             idata = pm.sample(draws, tune=draws, random_seed=seed, **sample)
-    elif method == "nutpie":
+    elif method in ("nutpie", "valuewalk_nutpie"):
+        # nutpie (numba backend, low-rank mass matrix) in reward space, or on ValueWalk's
+        # value parametrisation
         import nutpie
 
-        compiled = nutpie.compile_pymc_model(build_birl_model(mdp, demos, **opts))
+        space = "value" if method == "valuewalk_nutpie" else "reward"
+        compiled = nutpie.compile_pymc_model(
+            build_birl_model(mdp, demos, parametrization=space, **opts)
+        )
         t0 = time.perf_counter()
         idata = nutpie.sample(
             compiled,
@@ -107,7 +112,11 @@ def main() -> None:
     parser.add_argument("--case", choices=["gridworld", "valuewalk-paper"], default="gridworld")
     parser.add_argument("--sizes", type=int, nargs="+", default=[5, 10])
     parser.add_argument(
-        "--methods", nargs="+", default=["nuts", "nutpie", "valuewalk", "policywalk"]
+        "--methods",
+        nargs="+",
+        default=["nuts", "nutpie", "valuewalk", "valuewalk_nutpie", "policywalk"],
+        help="nuts (PyMC, reward space), nutpie (reward space), valuewalk (PyMC NUTS, dense "
+        "mass matrix), valuewalk_nutpie (nutpie, low-rank mass matrix), policywalk",
     )
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--draws", type=int, default=500)

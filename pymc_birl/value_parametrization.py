@@ -22,7 +22,6 @@ jumps); the soft operator's is smooth, which NUTS needs.
 from __future__ import annotations
 
 import numpy as np
-import pytensor.sparse as ps
 import pytensor.tensor as pt
 import scipy.sparse as sp
 from pytensor.graph.basic import Apply
@@ -125,12 +124,33 @@ def policy_logdet(policy, mdp: TabularMDP) -> pt.TensorVariable:
 
 
 def expected_next_values(values, mdp: TabularMDP) -> pt.TensorVariable:
-    """``(T_c V)(s, a)`` as an ``(S, A)`` tensor (sparse mat-vec for sparse MDPs)."""
+    """``(T_c V)(s, a)`` as an ``(S, A)`` tensor.
+
+    For sparse MDPs a gather over the stored transitions rather than a ``pytensor.sparse``
+    product, so that every backend (C, numba, JAX) compiles it: the transitions are padded
+    to a fixed number per row (``(S*A) x k`` indices, ``k`` the largest row count), or, when
+    a few long rows would make that padding wasteful, scatter-added row by row.
+    """
     t = mdp.continuation_matrix
-    if sp.issparse(t):
-        flat = ps.structured_dot(ps.as_sparse_variable(sp.csr_matrix(t)), values[:, None])[:, 0]
-    else:
+    n_sa = mdp.n_states * mdp.n_actions
+    if not sp.issparse(t):
         flat = pt.dot(pt.as_tensor_variable(np.asarray(t)), values)
+        return flat.reshape((mdp.n_states, mdp.n_actions))
+    t = sp.csr_matrix(t)
+    t.sum_duplicates()
+    counts = np.diff(t.indptr)
+    width = int(counts.max(initial=0))
+    rows = np.repeat(np.arange(n_sa), counts)
+    if width * n_sa <= 2 * t.nnz + n_sa:
+        slot = np.arange(t.nnz) - np.repeat(t.indptr[:-1], counts)
+        cols = np.zeros((n_sa, max(width, 1)), dtype=np.int64)
+        weights = np.zeros((n_sa, max(width, 1)))
+        cols[rows, slot] = t.indices
+        weights[rows, slot] = t.data
+        flat = (pt.as_tensor_variable(weights) * values[pt.as_tensor_variable(cols)]).sum(axis=1)
+    else:
+        contrib = pt.as_tensor_variable(t.data) * values[pt.as_tensor_variable(t.indices)]
+        flat = pt.inc_subtensor(pt.zeros(n_sa)[pt.as_tensor_variable(rows)], contrib)
     return flat.reshape((mdp.n_states, mdp.n_actions))
 
 

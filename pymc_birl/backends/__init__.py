@@ -65,17 +65,21 @@ _JAX_DISPATCH = "pytensor.link.jax.dispatch"
 
 
 def register_numba() -> None:
-    """Register the numba implementation now (imports numba and pytensor's numba dispatch)."""
-    from pymc_birl.backends import numba_backend
+    """Register the numba implementations now (the q_star Ops and the value parametrisation's
+    log-determinant; imports numba and pytensor's numba dispatch)."""
+    from pymc_birl.backends import numba_backend, value_logdet
 
     numba_backend.register()
+    value_logdet.register_numba()
 
 
 def register_jax() -> None:
-    """Register the JAX implementation now (imports jax and pytensor's JAX dispatch)."""
-    from pymc_birl.backends import jax_backend
+    """Register the JAX implementations now (the q_star Ops and the value parametrisation's
+    log-determinant; imports jax and pytensor's JAX dispatch)."""
+    from pymc_birl.backends import jax_backend, value_logdet
 
     jax_backend.register()
+    value_logdet.register_jax()
 
 
 # ---------------------------------------------------------------------- lazy registration

@@ -1,0 +1,170 @@
+"""numba and JAX implementations of ValueWalk's log-determinant Ops.
+
+The value parametrisation (:mod:`pymc_birl.value_parametrization`) adds
+``log det(I - gamma P_pi)`` to the model, computed by
+:class:`~pymc_birl.value_parametrization.PolicyLogDet` and differentiated by
+``PolicyLogDetGrad``. Their ``perform`` methods use scipy (sparse LU); these
+implementations let nutpie (numba) and numpyro / blackjax (JAX) run the same models natively.
+
+Both form ``M = I - gamma P_pi`` densely (``S x S``): the gradient needs entries of
+``M^{-1}`` at the sparsity pattern of ``T_c^T``, and the Python path forms ``M^{-1}`` densely
+too, so the state limit (``value_parametrization.MAX_LOGDET_GRAD_STATES``) is the same in
+every backend. numba calls LAPACK through ``np.linalg`` (blocked, several times
+faster than a hand-written LU at a few hundred states); JAX differentiates ``slogdet`` itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["register_numba", "register_jax"]
+
+_NUMBA_REGISTERED = False
+_JAX_REGISTERED = False
+# Bumped whenever the numba code below changes (part of pytensor's cache key).
+_NUMBA_VERSION = 1
+
+
+def _csr_parts(op) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The continuation matrix ``T_c ((S*A) x S)`` of the Op's MDP as CSR arrays."""
+    t = sp.csr_matrix(op.mdp.continuation_matrix)
+    t.sum_duplicates()
+    return t.indptr.astype(np.int64), t.indices.astype(np.int64), t.data.astype(np.float64)
+
+
+def _check_size(op) -> None:
+    from pymc_birl.value_parametrization import MAX_LOGDET_GRAD_STATES
+
+    n_s = op.mdp.n_states
+    if n_s > MAX_LOGDET_GRAD_STATES:
+        raise ValueError(
+            f"the value parametrisation's log-determinant is implemented for at most "
+            f"{MAX_LOGDET_GRAD_STATES} states in the numba and JAX backends (this MDP has {n_s})"
+        )
+
+
+# ---------------------------------------------------------------------- numba
+def register_numba() -> None:
+    """Register the numba implementations of ``PolicyLogDet`` and ``PolicyLogDetGrad``."""
+    global _NUMBA_REGISTERED
+    if _NUMBA_REGISTERED:
+        return
+    from pytensor.link.numba.dispatch.basic import register_funcify_default_op_cache_key
+
+    from pymc_birl.value_parametrization import PolicyLogDet, PolicyLogDetGrad
+
+    @register_funcify_default_op_cache_key(PolicyLogDet)
+    def numba_funcify_PolicyLogDet(op, node=None, **kwargs):
+        return _numba_logdet(op), _NUMBA_VERSION
+
+    @register_funcify_default_op_cache_key(PolicyLogDetGrad)
+    def numba_funcify_PolicyLogDetGrad(op, node=None, **kwargs):
+        return _numba_logdet_grad(op), _NUMBA_VERSION
+
+    _NUMBA_REGISTERED = True
+
+
+def _numba_policy_matrix(op):
+    """A jitted ``policy (S, A) -> I - gamma P_pi (S, S)`` for the Op's MDP."""
+    import numba
+
+    _check_size(op)
+    indptr, indices, data = _csr_parts(op)
+    n_s, n_a, gamma = op.mdp.n_states, op.mdp.n_actions, float(op.mdp.discount)
+
+    @numba.njit(cache=False)
+    def policy_matrix(policy):
+        m = np.zeros((n_s, n_s))
+        for s in range(n_s):
+            for a in range(n_a):
+                p = policy[s, a]
+                if p != 0.0:
+                    r = s * n_a + a
+                    for k in range(indptr[r], indptr[r + 1]):
+                        m[s, indices[k]] -= gamma * p * data[k]
+            m[s, s] += 1.0
+        return m
+
+    return policy_matrix
+
+
+def _numba_logdet(op):
+    from pytensor.link.numba.dispatch import basic as numba_basic
+
+    policy_matrix = _numba_policy_matrix(op)
+
+    @numba_basic.numba_njit
+    def policy_logdet(policy):
+        # I - gamma P_pi is a nonsingular M-matrix: det > 0, so sign is always +1
+        sign, logdet = np.linalg.slogdet(policy_matrix(policy))
+        return np.array(logdet, dtype=np.float64)
+
+    return policy_logdet
+
+
+def _numba_logdet_grad(op):
+    from pytensor.link.numba.dispatch import basic as numba_basic
+
+    policy_matrix = _numba_policy_matrix(op)
+    indptr, indices, data = _csr_parts(op)
+    n_s, n_a, gamma = op.mdp.n_states, op.mdp.n_actions, float(op.mdp.discount)
+
+    @numba_basic.numba_njit
+    def policy_logdet_grad(policy):
+        # d log det M / d pi(s, a) = -gamma sum_s' T_c[(s, a), s'] (M^{-1})[s', s]
+        m_inv = np.linalg.inv(policy_matrix(policy))
+        out = np.zeros((n_s, n_a))
+        for s in range(n_s):
+            for a in range(n_a):
+                r = s * n_a + a
+                acc = 0.0
+                for k in range(indptr[r], indptr[r + 1]):
+                    acc += data[k] * m_inv[indices[k], s]
+                out[s, a] = -gamma * acc
+        return out
+
+    return policy_logdet_grad
+
+
+# ---------------------------------------------------------------------- JAX
+def register_jax() -> None:
+    """Register the JAX implementations of ``PolicyLogDet`` and ``PolicyLogDetGrad``."""
+    global _JAX_REGISTERED
+    if _JAX_REGISTERED:
+        return
+    from pytensor.link.jax.dispatch import jax_funcify
+
+    from pymc_birl.value_parametrization import PolicyLogDet, PolicyLogDetGrad
+
+    @jax_funcify.register(PolicyLogDet)
+    def jax_funcify_PolicyLogDet(op, node=None, **kwargs):
+        return _jax_logdet(op)
+
+    @jax_funcify.register(PolicyLogDetGrad)
+    def jax_funcify_PolicyLogDetGrad(op, node=None, **kwargs):
+        import jax
+
+        return jax.grad(_jax_logdet(op))
+
+    _JAX_REGISTERED = True
+
+
+def _jax_logdet(op):
+    """A pure-JAX ``policy (S, A) -> log det(I - gamma P_pi)`` (static shapes, no callbacks)."""
+    import jax.numpy as jnp
+
+    _check_size(op)
+    indptr, indices, data = _csr_parts(op)
+    n_s, n_a, gamma = op.mdp.n_states, op.mdp.n_actions, float(op.mdp.discount)
+    rows = np.repeat(np.arange(n_s * n_a), np.diff(indptr))
+    row_state, row_action = rows // n_a, rows % n_a
+    eye = np.eye(n_s)
+
+    def policy_logdet(policy):
+        weights = gamma * data * policy[row_state, row_action]
+        m = jnp.asarray(eye).at[row_state, indices].add(-weights)
+        _sign, logdet = jnp.linalg.slogdet(m)
+        return logdet
+
+    return policy_logdet
