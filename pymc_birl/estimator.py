@@ -126,6 +126,14 @@ class BIRL:
             if method in ("nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk"):
                 if method in ("nutpie", "numpyro", "blackjax"):
                     opts["nuts_sampler"] = method
+                if method in ("numpyro", "blackjax"):
+                    from pymc_birl.backends import default_chain_method
+
+                    chain_method = default_chain_method(method, opts.get("chains"))
+                    if chain_method is not None:
+                        nuts_kwargs = dict(opts.pop("nuts_sampler_kwargs", None) or {})
+                        nuts_kwargs.setdefault("chain_method", chain_method)
+                        opts["nuts_sampler_kwargs"] = nuts_kwargs
                 elif method == "metropolis":
                     opts.setdefault("step", pm.Metropolis())
                 elif method == "policywalk":

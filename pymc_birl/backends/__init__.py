@@ -53,6 +53,7 @@ __all__ = [
     "default_sampler",
     "sample",
     "clear_cache",
+    "default_chain_method",
     "LOW_RANK_MAX_DIM",
     "register_numba",
     "register_jax",
@@ -211,8 +212,8 @@ def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
     **kwargs
         Passed to :func:`pymc.sample`. For nutpie, ``nuts_sampler_kwargs`` gets
         ``low_rank_modified_mass_matrix=True`` on models of at most
-        :data:`LOW_RANK_MAX_DIM` dimensions unless given; for numpyro,
-        ``chain_method="vectorized"`` on a GPU unless given.
+        :data:`LOW_RANK_MAX_DIM` dimensions unless given; for numpyro and blackjax,
+        ``chain_method`` from :func:`default_chain_method` unless given.
 
     Returns
     -------
@@ -228,13 +229,35 @@ def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
     sampler_kwargs = dict(kwargs.pop("nuts_sampler_kwargs", None) or {})
     if sampler == "nutpie" and n_dim <= LOW_RANK_MAX_DIM:
         sampler_kwargs.setdefault("low_rank_modified_mass_matrix", True)
-    if sampler == "numpyro" and _jax_on_gpu():
-        sampler_kwargs.setdefault("chain_method", "vectorized")
+    chain_method = default_chain_method(sampler, kwargs.get("chains"))
+    if chain_method is not None:
+        sampler_kwargs.setdefault("chain_method", chain_method)
     if sampler_kwargs:
         kwargs["nuts_sampler_kwargs"] = sampler_kwargs
     _log.info("pymc_birl.backends.sample: nuts_sampler=%r", sampler)
     with model:
         return pm.sample(nuts_sampler=sampler, **kwargs)
+
+
+def default_chain_method(sampler: str, chains: int | None = None) -> str | None:
+    """The ``chain_method`` a JAX sampler should get, or ``None`` to keep its default.
+
+    ``"vectorized"`` for numpyro on a GPU (one device runs every chain), and for numpyro or
+    blackjax whenever there are fewer JAX devices than chains: their default, ``"parallel"``,
+    maps chains onto devices with ``jax.pmap``; blackjax then fails and numpyro falls back
+    to running the chains one after another. PyMC provides enough (virtual) CPU devices
+    only when ``pymc.sampling.jax`` is imported before JAX starts, which is often not the
+    case once a JAX function has been compiled.
+    """
+    if sampler not in ("numpyro", "blackjax") or find_spec("jax") is None:
+        return None
+    if sampler == "numpyro" and _jax_on_gpu():
+        return "vectorized"
+    import jax
+    import pymc.sampling.jax  # noqa: F401  (asks for CPU devices if JAX has not started)
+
+    n_chains = 2 if chains is None else int(chains)
+    return "vectorized" if jax.local_device_count() < n_chains else None
 
 
 def _n_states_of(model) -> int | None:

@@ -197,3 +197,46 @@ def test_nutpie_compile_pymc_model_backends(backend):
     compiled = nutpie.compile_pymc_model(model, backend=backend)
     idata = nutpie.sample(compiled, draws=100, tune=100, chains=2, seed=3, progress_bar=False)
     assert np.all(np.isfinite(_reward_draws(idata)))
+
+
+def test_default_chain_method():
+    from pymc_birl.backends import default_chain_method
+
+    assert default_chain_method("nutpie", 4) is None
+    assert default_chain_method("pymc", 4) is None
+    jax = pytest.importorskip("jax")
+    too_many = jax.local_device_count() + 1
+    assert default_chain_method("blackjax", too_many) == "vectorized"
+    assert default_chain_method("numpyro", too_many) == "vectorized"
+
+
+@pytest.mark.slow
+def test_blackjax_chains_after_jax_has_started():
+    """Once JAX has started with one CPU device, pmap'd chains fail in blackjax;
+    pymc_birl.backends.sample (and BIRL.fit) vectorise them instead. In a fresh process,
+    since this process's JAX may already have PyMC's virtual devices."""
+    pytest.importorskip("blackjax")
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(
+        """
+        import warnings
+        warnings.simplefilter("ignore")
+        import jax, numpy as np
+        jax.numpy.ones(1).block_until_ready()  # JAX starts: one CPU device
+        from pymc_birl import BIRL, envs, simulate_demonstrations
+        mdp = envs.gridworld(2, 2, slip=0.1, discount=0.9)
+        demos = simulate_demonstrations(mdp, np.arange(4.0), beta=2.0, n_trajectories=3,
+                                        horizon=3, rng=0)
+        idata = BIRL(mdp, demos, beta=2.0).fit(method="blackjax", chains=2, draws=10,
+                                               tune=10, random_seed=1, progressbar=False)
+        assert idata.posterior.sizes["chain"] == 2
+        print("ok")
+        """
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0 and "ok" in out.stdout, out.stderr[-3000:]

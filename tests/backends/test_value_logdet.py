@@ -135,6 +135,10 @@ def test_valuewalk_under_external_samplers_matches_reward_space_nuts(sampler, va
     import arviz as az
 
     model, ref = value_reference
+    # JAX samplers: vectorised chains. Their default ("parallel", pmap) needs one device
+    # per chain, which pymc arranges only if it is imported before JAX starts; the parity
+    # tests above start JAX first.
+    kwargs = {} if sampler == "nutpie" else {"nuts_sampler_kwargs": {"chain_method": "vectorized"}}
     with model:
         idata = pm.sample(
             draws=400,
@@ -143,6 +147,7 @@ def test_valuewalk_under_external_samplers_matches_reward_space_nuts(sampler, va
             nuts_sampler=sampler,
             random_seed=6,
             progressbar=False,
+            **kwargs,
         )
     a = az.summary(idata, var_names=["reward"], kind="all")
     b = az.summary(ref, var_names=["reward"], kind="all")
