@@ -9,8 +9,8 @@ implementations let nutpie (numba) and numpyro / blackjax (JAX) run the same mod
 Both form ``M = I - gamma P_pi`` densely (``S x S``): the gradient needs entries of
 ``M^{-1}`` at the sparsity pattern of ``T_c^T``, and the Python path forms ``M^{-1}`` densely
 too, so the state limit (``value_parametrization.MAX_LOGDET_GRAD_STATES``) is the same in
-every backend. numba calls LAPACK through ``np.linalg`` (blocked, several times
-faster than a hand-written LU at a few hundred states); JAX differentiates ``slogdet`` itself.
+every backend. numba calls LAPACK through ``np.linalg`` (``slogdet``, ``inv``); JAX
+differentiates ``slogdet`` itself.
 """
 
 from __future__ import annotations
