@@ -21,6 +21,9 @@ jumps); the soft operator's is smooth, which NUTS needs.
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+
 import numpy as np
 import pytensor.tensor as pt
 import scipy.sparse as sp
@@ -33,8 +36,10 @@ from pymc_birl.planning import _policy_matrix_from_probs
 
 __all__ = ["PolicyLogDet", "policy_logdet", "expected_next_values", "soft_or_hard_values"]
 
-# The gradient of log det needs entries of M^{-1}; it is formed densely (S solves) up to
-# this size. Beyond it memory would be quadratic in S.
+# The gradient of log det needs entries of M^{-1}. With numba installed they come from a
+# banded LU and selected inversion (_band_plan below), in time and memory linear in S for a
+# fixed bandwidth. Otherwise (and in JAX) M^{-1} is formed densely, up to this size; beyond it
+# memory would be quadratic in S.
 MAX_LOGDET_GRAD_STATES = 4000
 
 
@@ -59,6 +64,12 @@ class PolicyLogDet(Op):
 
     def perform(self, node, inputs, output_storage):
         (policy,) = inputs
+        plan = _band_plan(self.mdp)
+        if plan is not None:
+            from pymc_birl.backends._band_logdet import band_logdet
+
+            output_storage[0][0] = np.asarray(band_logdet(plan, self.mdp.discount, policy))
+            return
         output_storage[0][0] = np.asarray(_logdet(self.mdp, policy))
 
     def grad(self, inputs, output_grads):
@@ -83,6 +94,12 @@ class PolicyLogDetGrad(Op):
     def perform(self, node, inputs, output_storage):
         (policy,) = inputs
         mdp = self.mdp
+        plan = _band_plan(mdp)
+        if plan is not None:
+            from pymc_birl.backends._band_logdet import band_logdet_and_grad
+
+            output_storage[0][0] = band_logdet_and_grad(plan, mdp.discount, policy)[1]
+            return
         n_s, n_a = mdp.n_states, mdp.n_actions
         if n_s > MAX_LOGDET_GRAD_STATES:
             raise ValueError(
@@ -102,6 +119,25 @@ class PolicyLogDetGrad(Op):
             t3 = t.reshape(n_s, n_a, n_s)
             out = np.einsum("sat,ts->sa", t3, m_inv).ravel()
         output_storage[0][0] = (-gamma * out).reshape(n_s, n_a)
+
+
+# The banded path (numba) is used while its band storage, S x (2b + 1) numbers for
+# half-bandwidth b after reordering, stays below this many entries (400 MB).
+MAX_BAND_ENTRIES = 50_000_000
+
+
+@functools.lru_cache(maxsize=32)
+def _band_plan(mdp: TabularMDP):
+    """The banded-LU plan of ``mdp`` (see ``pymc_birl.backends._band_logdet``), or ``None``
+    without numba or when the band would be too large; then the scipy path is used."""
+    if importlib.util.find_spec("numba") is None:
+        return None
+    from pymc_birl.backends._band_logdet import band_plan
+
+    plan = band_plan(mdp.continuation_matrix, mdp.n_states, mdp.n_actions)
+    if mdp.n_states * (2 * plan.bandwidth + 1) > MAX_BAND_ENTRIES:
+        return None
+    return plan
 
 
 def _logdet(mdp: TabularMDP, policy: np.ndarray) -> float:

@@ -6,11 +6,13 @@ The value parametrisation (:mod:`pymc_birl.value_parametrization`) adds
 ``PolicyLogDetGrad``. Their ``perform`` methods use scipy (sparse LU); these
 implementations let nutpie (numba) and numpyro / blackjax (JAX) run the same models natively.
 
-Both form ``M = I - gamma P_pi`` densely (``S x S``): the gradient needs entries of
-``M^{-1}`` at the sparsity pattern of ``T_c^T``, and the Python path forms ``M^{-1}`` densely
-too, so the state limit (``value_parametrization.MAX_LOGDET_GRAD_STATES``) is the same in
-every backend. numba calls LAPACK through ``np.linalg`` (``slogdet``, ``inv``); JAX
-differentiates ``slogdet`` itself.
+numba uses the banded LU and selected inversion of ``pymc_birl.backends._band_logdet``
+(``O(S b^2)`` for half-bandwidth ``b`` after a reverse Cuthill-McKee reordering; the Python
+path uses it too when numba is installed); where the band would be too wide it forms
+``I - gamma P_pi`` densely and calls LAPACK through ``np.linalg`` (``slogdet``, ``inv``). JAX
+forms the matrix densely and differentiates ``jnp.linalg.slogdet`` (dense linear algebra is
+what accelerators do well), so it has the dense path's limit of
+``value_parametrization.MAX_LOGDET_GRAD_STATES`` states.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ __all__ = ["register_numba", "register_jax"]
 _NUMBA_REGISTERED = False
 _JAX_REGISTERED = False
 # Bumped whenever the numba code below changes (part of pytensor's cache key).
-_NUMBA_VERSION = 1
+_NUMBA_VERSION = 2
 
 
 def _csr_parts(op) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,8 +91,40 @@ def _numba_policy_matrix(op):
     return policy_matrix
 
 
+def _numba_banded(op):
+    """The banded kernels' arguments for the Op's MDP, or ``None`` (band too wide)."""
+    from pymc_birl.value_parametrization import _band_plan
+
+    plan = _band_plan(op.mdp)
+    if plan is None:
+        return None
+    return (
+        plan.indptr,
+        plan.indices,
+        plan.data,
+        plan.new_of_old,
+        plan.n_states,
+        plan.n_actions,
+        plan.bandwidth,
+        float(op.mdp.discount),
+    )
+
+
 def _numba_logdet(op):
     from pytensor.link.numba.dispatch import basic as numba_basic
+
+    banded = _numba_banded(op)
+    if banded is not None:
+        from pymc_birl.backends import _band_logdet as BL
+
+        indptr, indices, data, new_of_old, n_s, n_a, b, gamma = banded
+
+        @numba_basic.numba_njit
+        def policy_logdet_banded(policy):
+            f, _ok = BL._band_factor(indptr, indices, data, new_of_old, n_s, n_a, b, gamma, policy)
+            return np.array(BL._band_logdet(f, n_s, b), dtype=np.float64)
+
+        return policy_logdet_banded
 
     policy_matrix = _numba_policy_matrix(op)
 
@@ -105,6 +139,20 @@ def _numba_logdet(op):
 
 def _numba_logdet_grad(op):
     from pytensor.link.numba.dispatch import basic as numba_basic
+
+    banded = _numba_banded(op)
+    if banded is not None:
+        from pymc_birl.backends import _band_logdet as BL
+
+        indptr, indices, data, new_of_old, n_s, n_a, b, gamma = banded
+
+        @numba_basic.numba_njit
+        def policy_logdet_grad_banded(policy):
+            f, _ok = BL._band_factor(indptr, indices, data, new_of_old, n_s, n_a, b, gamma, policy)
+            z = BL._band_inverse(f, n_s, b)
+            return BL._band_gradient(z, indptr, indices, data, new_of_old, n_s, n_a, b, gamma)
+
+        return policy_logdet_grad_banded
 
     policy_matrix = _numba_policy_matrix(op)
     indptr, indices, data = _csr_parts(op)
