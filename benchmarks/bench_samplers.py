@@ -5,11 +5,13 @@ Usage::
     python benchmarks/bench_samplers.py --case gridworld --sizes 5 10 20
     python benchmarks/bench_samplers.py --case valuewalk-paper --sizes 3 6 12
 
-``gridworld``: 50 Boltzmann(beta=5) demonstrations, gamma 0.9, N(0, 1) prior, soft Bellman
-(ValueWalk needs it for NUTS), goal in the corner and a penalty in the centre.
+``gridworld``: Boltzmann(beta=5) demonstrations (10 trajectories x 5 steps = 50 state-action
+pairs), gamma 0.9, N(0, 1) prior, soft Bellman (ValueWalk needs it for NUTS), goal in the
+corner and a penalty in the centre.
 ``valuewalk-paper``: the setting of Bajgar et al. (2024): obstacle gridworlds (10% of the
-cells are walls, seeded), gamma 0.9, beta 1, prior N(0, 10^2), 50 demonstrations; it reports
-seconds per effective sample beside the paper's numbers (measured on the authors' machine).
+cells are walls, seeded), gamma 0.9, beta 1, prior N(0, 10^2), 50 demonstrated state-action
+pairs (10 x 5); it reports seconds per effective sample beside the paper's numbers (measured
+on the authors' machine).
 Every method runs in the same process on the same problem; medians over ``--runs`` seeds.
 """
 
