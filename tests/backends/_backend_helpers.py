@@ -19,3 +19,14 @@ def tie_free_reward(rng, mdp, shape, margin=1e-3):
         if (qs[:, -1] - qs[:, -2]).min() > margin:
             return r
     raise RuntimeError("no tie-free reward found")
+
+
+def assert_means_agree(idata, ref, label, var_name="reward"):
+    """Posterior means within 5 Monte Carlo standard errors (plus a small floor)."""
+    import arviz as az
+
+    a = az.summary(idata, var_names=[var_name], kind="all")
+    b = az.summary(ref, var_names=[var_name], kind="all")
+    se = np.sqrt(a["mcse_mean"].values ** 2 + b["mcse_mean"].values ** 2)
+    diff = np.abs(a["mean"].values - b["mean"].values)
+    assert np.all(diff <= 5 * se + 0.05), (label, diff.max(), se.max())

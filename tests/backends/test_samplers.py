@@ -5,6 +5,7 @@ import warnings
 import numpy as np
 import pymc as pm
 import pytest
+from _backend_helpers import assert_means_agree
 
 from pymc_birl import build_birl_model, envs, simulate_demonstrations
 
@@ -25,17 +26,6 @@ def _model(side, bellman, reward="state", *, deterministics=(), n_traj=10, horiz
 def _reward_draws(idata):
     post = idata.posterior["reward"]
     return post.values.reshape(post.sizes["chain"] * post.sizes["draw"], -1)
-
-
-def _assert_means_agree(idata, ref, label):
-    """Posterior means within 5 Monte Carlo standard errors (plus a small floor)."""
-    import arviz as az
-
-    a = az.summary(idata, var_names=["reward"], kind="all")
-    b = az.summary(ref, var_names=["reward"], kind="all")
-    se = np.sqrt(a["mcse_mean"].values ** 2 + b["mcse_mean"].values ** 2)
-    diff = np.abs(a["mean"].values - b["mean"].values)
-    assert np.all(diff <= 5 * se + 0.05), (label, diff.max(), se.max())
 
 
 # ---------------------------------------------------------------------- numba mode
@@ -115,7 +105,7 @@ def test_numpyro_vectorized_matches_pymc(tiny_reference):
             random_seed=6,
             progressbar=False,
         )
-    _assert_means_agree(idata, ref, "numpyro")
+    assert_means_agree(idata, ref, "numpyro")
 
 
 def test_nutpie_matches_pymc(tiny_reference):
@@ -130,7 +120,7 @@ def test_nutpie_matches_pymc(tiny_reference):
             random_seed=7,
             progressbar=False,
         )
-    _assert_means_agree(idata, ref, "nutpie")
+    assert_means_agree(idata, ref, "nutpie")
 
 
 def test_blackjax_runs_hard_state_action():

@@ -8,6 +8,7 @@ import pytensor
 import pytensor.tensor as pt
 import pytest
 import scipy.sparse as sp
+from _backend_helpers import assert_means_agree
 
 from pymc_birl import TabularMDP, build_birl_model, envs, simulate_demonstrations
 from pymc_birl.value_parametrization import expected_next_values
@@ -132,8 +133,6 @@ def value_reference():
 @pytest.mark.parametrize("sampler", ["nutpie", "numpyro", "blackjax"])
 def test_valuewalk_under_external_samplers_matches_reward_space_nuts(sampler, value_reference):
     pytest.importorskip(sampler)
-    import arviz as az
-
     model, ref = value_reference
     # JAX samplers: vectorised chains. Their default ("parallel", pmap) needs one device
     # per chain, which pymc arranges only if it is imported before JAX starts; the parity
@@ -149,8 +148,4 @@ def test_valuewalk_under_external_samplers_matches_reward_space_nuts(sampler, va
             progressbar=False,
             **kwargs,
         )
-    a = az.summary(idata, var_names=["reward"], kind="all")
-    b = az.summary(ref, var_names=["reward"], kind="all")
-    se = np.sqrt(a["mcse_mean"].values ** 2 + b["mcse_mean"].values ** 2)
-    diff = np.abs(a["mean"].values - b["mean"].values)
-    assert np.all(diff <= 5 * se + 0.05), (sampler, diff.max(), se.max())
+    assert_means_agree(idata, ref, sampler)
