@@ -44,6 +44,20 @@ class BandPlan:
     indices: np.ndarray
     data: np.ndarray
 
+    def kernel_args(self, gamma: float) -> tuple:
+        """``(indptr, indices, data, new_of_old, n_s, n_a, b, gamma)``: the leading arguments of
+        the jitted kernels, in their order."""
+        return (
+            self.indptr,
+            self.indices,
+            self.data,
+            self.new_of_old,
+            self.n_states,
+            self.n_actions,
+            self.bandwidth,
+            float(gamma),
+        )
+
 
 def band_plan(continuation_matrix, n_states: int, n_actions: int) -> BandPlan:
     """Reorder the states (RCM) so that ``I - gamma P_pi`` is banded for every policy."""
@@ -152,17 +166,7 @@ def _factor(plan: BandPlan, gamma: float, policy: np.ndarray):
         raise ValueError(
             f"policy must have shape {(plan.n_states, plan.n_actions)}, got {policy.shape}"
         )
-    return _band_factor(
-        plan.indptr,
-        plan.indices,
-        plan.data,
-        plan.new_of_old,
-        plan.n_states,
-        plan.n_actions,
-        plan.bandwidth,
-        float(gamma),
-        policy,
-    )
+    return _band_factor(*plan.kernel_args(gamma), policy)
 
 
 def band_logdet(plan: BandPlan, gamma: float, policy: np.ndarray) -> float:

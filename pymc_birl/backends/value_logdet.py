@@ -98,16 +98,7 @@ def _numba_banded(op):
     plan = _band_plan(op.mdp)
     if plan is None:
         return None
-    return (
-        plan.indptr,
-        plan.indices,
-        plan.data,
-        plan.new_of_old,
-        plan.n_states,
-        plan.n_actions,
-        plan.bandwidth,
-        float(op.mdp.discount),
-    )
+    return plan.kernel_args(op.mdp.discount)
 
 
 def _numba_logdet(op):
