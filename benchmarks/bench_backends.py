@@ -34,9 +34,10 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
    of states.
 
 Timing rules: OPENBLAS_NUM_THREADS=1 (set by _common); the median over ``--runs`` runs is
-reported, and ratios between backends come from the same run. JAX samplers are timed by
-wall clock with the draws materialised; their sampling-only time is the wall time minus
-that of an otherwise identical 5-draw run (compilation). The machine may be shared: the
+reported, and ratios between backends come from the same run. JAX samplers first run 5 draws
+(compilation: ``compile_s``); their sampling time is the full run's sampler call as PyMC
+records it (``sampling_time``), which counts any recompilation for the new number of draws,
+so their ESS/s is a lower bound; ``total_s`` is both runs' wall time. The machine may be shared: the
 load average at the start and the end is recorded.
 """
 
@@ -369,9 +370,14 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
             np.asarray(out.posterior["reward"].values)  # materialised
             return out, time.perf_counter() - start
 
+        # A 5-draw run compiles the model; the full run's sampler call (PyMC's
+        # `sampling_time`) is the sampling time. Whatever JAX recompiles for the new number of
+        # draws counts as sampling, so ESS/s is a lower bound. (Wall time minus the 5-draw
+        # run's is no measure: JAX reuses part of that compilation, the difference can be < 0.)
         _, compile_s = run(5, 5)
-        idata, total = run(draws, tune)
-        return idata, total, max(total - compile_s, 1e-9), compile_s
+        idata, wall = run(draws, tune)
+        sampling = float(idata.posterior.attrs.get("sampling_time", wall))
+        return idata, compile_s + wall, sampling, compile_s
     raise ValueError(f"unknown sampler {sampler!r}")
 
 

@@ -64,8 +64,12 @@ MAX_POLICY_ITER = 1000
 LOOSE_RTOL = 1e-8
 ADJOINT_RTOL = 1e-10
 # A stale sparse factor is renewed before a solve when the policy differs from the factor's
-# in more than this many states (or 10% of them).
+# in more than this many states (or 10% of them) ...
 MAX_STALE_ROWS = 500
+# ... or in so many that the extra GMRES iterations it costs would exceed a factorisation:
+# measured on a 10^4-state gridworld (gamma 0.95, ILUT 1e-3), each doubling of the changed
+# rows costs about 1.5 more iterations per solve, and a warm call makes about 3 solves.
+STALE_ITERS_PER_DOUBLING = 4.5
 # Price of one ILUT multiply-add relative to one entry of a triangular solve (measured: about
 # 30 ns against 3 ns on a 2-core x86 machine).
 FACTOR_WORK_COST = 10.0
@@ -350,14 +354,18 @@ def _solve(  # noqa: C901
         return ints, floats, OK
     renew = meta[K.M_HAS_FACTOR] == 0.0 or meta[K.M_REFACTOR] == 1.0
     if not renew and hard and meta[K.M_F_HARD] == 1.0:
-        # GMRES needs more iterations the more rows changed: past a few hundred (a cold
-        # start), a fresh factor is cheaper
+        # GMRES needs more iterations the more rows changed (about 1.5 more per doubling):
+        # renew once they would cost more than a fresh factor
         fa = ints[K.I_F_ACTIONS]
         changed = 0
         for i in range(actions.size):
             if fa[i] != actions[i]:
                 changed += 1
-        renew = changed > max(MAX_STALE_ROWS, actions.size // 10)
+        limit = min(
+            2.0 ** (meta[K.M_BUDGET] / STALE_ITERS_PER_DOUBLING) - 1.0,
+            max(MAX_STALE_ROWS, actions.size // 10),
+        )
+        renew = changed > limit
     if renew:
         ints, floats, ok = _refactor(
             op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, ints, floats, K.ILU_DROP
