@@ -416,10 +416,13 @@ def ilut(mp, mi, mx, n, drop):
                         hsize = _heap_push(heap, hsize, j)
                 w[j] -= wk * ux[p]
             work += up[k + 1] - up[k]
-        li = _grow(li, nl + nz)
-        lx = _grow(lx, nl + nz)
-        ui = _grow(ui, nu + nz)
-        ux = _grow(ux, nu + nz)
+        # (checked here: rebinding the arrays every row costs reference counting)
+        if nl + nz > li.size:
+            li = _grow(li, nl + nz)
+            lx = _grow(lx, nl + nz)
+        if nu + nz > ui.size:
+            ui = _grow(ui, nu + nz)
+            ux = _grow(ux, nu + nz)
         diag = 0.0
         for t in range(nz):
             j = cols[t]
