@@ -303,10 +303,16 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         sampling = float(idata.posterior.attrs.get("sampling_time", total))
         return idata, total, sampling, total - sampling
     if sampler == "metropolis":
+        # PyMC's Metropolis updates a vector one coordinate at a time (two logp evaluations
+        # per coordinate and draw); on the native numba Op, since a Python-level solve per
+        # evaluation made each draw several times slower (25 states: 41 ms against 166 ms)
+        import importlib.util
+
+        mode = "NUMBA" if importlib.util.find_spec("numba") else None
         start = time.perf_counter()
         with model:
             idata = pm.sample(
-                step=pm.Metropolis(),
+                step=pm.Metropolis(compile_kwargs={"mode": mode} if mode else None),
                 cores=min(chains, os.cpu_count() or 1),
                 **common,
                 compute_convergence_checks=False,
