@@ -24,7 +24,8 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
 2. Posterior quality per second: minimum bulk ESS over the reward dimensions per second of
    sampling and per second including compilation, max r_hat and divergences, for PyMC's
    NUTS, nutpie (diagonal and low-rank mass matrix), numpyro (vectorised chains), blackjax
-   and Metropolis.
+   and Metropolis (PyMC's, which updates one coordinate at a time, on the numba Op; four
+   times the NUTS draws).
 3. Against the field's baseline: PolicyWalk (``pymc_birl.PolicyWalk``, the grid-walk MH of
    Ramachandran & Amir 2007 with warm-started policy iteration) on the same problems in the
    same run, and ``x_policywalk``, the ratio of each sampler's ESS/s to PolicyWalk's
