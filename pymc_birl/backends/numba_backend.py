@@ -11,7 +11,9 @@ Algorithm
     transposed solve (see :mod:`pymc_birl.op`). Up to :data:`DENSE_MAX_STATES` states the
     solves use a native dense LU; above, a native incomplete LU (ILUT) of an earlier
     policy's matrix preconditions GMRES, and is renewed when the extra iterations have cost
-    as much as a factorisation (see the private module ``pymc_birl.backends._numba_kernels``).
+    as much as a factorisation, or (hard operator) before a solve whose policy differs from
+    the factor's in so many states that they would (see the private module
+    ``pymc_birl.backends._numba_kernels``).
     Everything runs natively; the only ``numba.objmode`` blocks (controlled callbacks from
     native code, not pytensor's object-mode fallback) fetch and store the thread's state.
 
