@@ -35,10 +35,11 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
    of states.
 
 Timing rules: OPENBLAS_NUM_THREADS=1 (set by _common); the median over ``--runs`` runs is
-reported, and ratios between backends come from the same run. JAX samplers first run 5 draws
-(compilation: ``compile_s``); their sampling time is the full run's sampler call as PyMC
-records it (``sampling_time``), which counts any recompilation for the new number of draws,
-so their ESS/s is a lower bound; ``total_s`` is both runs' wall time. The machine may be shared: the
+reported, and ratios between backends come from the same run. JAX samplers run 5 draws twice before
+the full run: the first's wall time is ``compile_s``, the second's (tracing, any
+recompilation, post-processing: what every run costs besides sampling) is subtracted from
+the full run's wall time to give the sampling time; ``total_s`` is the first and the full
+run's wall time. The machine may be shared: the
 load average at the start and the end is recorded.
 """
 
@@ -377,14 +378,16 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
             np.asarray(out.posterior["reward"].values)  # materialised
             return out, time.perf_counter() - start
 
-        # A 5-draw run compiles the model; the full run's sampler call (PyMC's
-        # `sampling_time`) is the sampling time. Whatever JAX recompiles for the new number of
-        # draws counts as sampling, so ESS/s is a lower bound. (Wall time minus the 5-draw
-        # run's is no measure: JAX reuses part of that compilation, the difference can be < 0.)
+        # A first 5-draw run pays JAX's one-time start and compiles the model (`compile_s`);
+        # a second one measures what every run costs besides sampling (tracing, whatever
+        # is compiled again, post-processing); sampling is the full run's wall time minus
+        # that. PyMC's own `sampling_time` is no measure: blackjax returns before JAX has
+        # computed the draws (asynchronous dispatch), and a single short run also holds the
+        # one-time start, so full minus short went negative.
         _, compile_s = run(5, 5)
+        _, overhead = run(5, 5)
         idata, wall = run(draws, tune)
-        sampling = float(idata.posterior.attrs.get("sampling_time", wall))
-        return idata, compile_s + wall, sampling, compile_s
+        return idata, compile_s + wall, max(wall - overhead, 1e-3), compile_s
     raise ValueError(f"unknown sampler {sampler!r}")
 
 
