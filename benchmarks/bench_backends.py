@@ -35,12 +35,12 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
    of states.
 
 Timing rules: OPENBLAS_NUM_THREADS=1 (set by _common); the median over ``--runs`` runs is
-reported, and ratios between backends come from the same run. JAX samplers run 5 draws twice before
-the full run: the first's wall time is ``compile_s``, the second's (tracing, any
-recompilation, post-processing: what every run costs besides sampling) is subtracted from
-the full run's wall time to give the sampling time; ``total_s`` is the first and the full
-run's wall time. The machine may be shared: the
-load average at the start and the end is recorded.
+reported, and ratios between backends come from the same run. JAX samplers run 5 draws
+twice before the full run: the first's wall time is ``compile_s``, the second's (tracing,
+any recompilation, post-processing: what every run costs besides sampling) is subtracted
+from the full run's wall time to give the sampling time; ``total_s`` is the first and the
+full run's wall time. The machine may be shared: the load average at the start and the end
+is recorded.
 """
 
 from __future__ import annotations
