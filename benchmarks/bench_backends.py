@@ -307,7 +307,7 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
     if sampler == "metropolis":
         # PyMC's Metropolis updates a vector one coordinate at a time (two logp evaluations
         # per coordinate and draw); on the native numba Op, since a Python-level solve per
-        # evaluation made each draw several times slower (25 states: 41 ms against 166 ms)
+        # evaluation made each draw 9x slower (25 states: 166 ms against 18 ms per draw)
         import importlib.util
 
         mode = "NUMBA" if importlib.util.find_spec("numba") else None
