@@ -6,9 +6,10 @@ Usage::
                                                   [--discounts 0.95 0.99]
                                                   [--backends c numba jax] [--runs 3]
     python benchmarks/bench_backends.py posterior [--sides 5 10 20]
-                                                  [--samplers pymc nutpie numpyro blackjax
+                                                  [--samplers pymc pymc_numba nutpie
+                                                   nutpie_lowrank numpyro blackjax
                                                    metropolis valuewalk policywalk]
-                                                  [--bellman soft] [--runs 3]
+                                                  [--bellman soft] [--runs 3] [--first-run 0]
     python benchmarks/bench_backends.py all       (both, then the scaling fits)
 
 Writes ``benchmarks/results/backends.json`` (``--json``) with every number printed; running
@@ -23,9 +24,10 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
    sweeps' worth the evaluation costs.
 2. Posterior quality per second: minimum bulk ESS over the reward dimensions per second of
    sampling and per second including compilation, max r_hat and divergences, for PyMC's
-   NUTS, nutpie (diagonal and low-rank mass matrix), numpyro (vectorised chains), blackjax
-   and Metropolis (PyMC's, which updates one coordinate at a time, on the numba Op; four
-   times the NUTS draws).
+   NUTS (on the C backend, ``pymc``, and compiled by numba, ``pymc_numba``), nutpie
+   (diagonal and low-rank mass matrix), numpyro (vectorised chains), blackjax and
+   Metropolis (PyMC's, which updates one coordinate at a time, on the numba Op; four times
+   the NUTS draws).
 3. Against the field's baseline: PolicyWalk (``pymc_birl.PolicyWalk``, the grid-walk MH of
    Ramachandran & Amir 2007 with warm-started policy iteration) on the same problems in the
    same run, and ``x_policywalk``, the ratio of each sampler's ESS/s to PolicyWalk's
@@ -295,11 +297,18 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
 
     common = {"draws": draws, "tune": tune, "chains": chains, "random_seed": seed}
     common["progressbar"] = False
-    if sampler == "pymc":
+    if sampler in ("pymc", "pymc_numba"):
+        # pymc: PyMC's NUTS on the default (C) backend, where the Op's solve runs in Python;
+        # pymc_numba: the same NUTS with the model compiled by numba (the native Op; the
+        # default backend from pytensor 3 on)
+        extra = {"compile_kwargs": {"mode": "NUMBA"}} if sampler == "pymc_numba" else {}
         start = time.perf_counter()
         with model:
             idata = pm.sample(
-                cores=min(chains, os.cpu_count() or 1), **common, compute_convergence_checks=False
+                cores=min(chains, os.cpu_count() or 1),
+                **common,
+                **extra,
+                compute_convergence_checks=False,
             )
         total = time.perf_counter() - start
         sampling = float(idata.posterior.attrs.get("sampling_time", total))
@@ -406,7 +415,7 @@ def bench_posterior(args) -> list[dict]:
             else:
                 samplers.append(sampler)
         per_run: dict[str, list[dict]] = {s: [] for s in samplers}
-        for run in range(args.runs):
+        for run in range(args.first_run, args.first_run + args.runs):
             mdp, demos = problem(side, 0.9, seed=run)
             for sampler in list(samplers):
                 parametrization = "value" if sampler == "valuewalk" else "reward"
@@ -551,6 +560,7 @@ def main() -> None:
         nargs="+",
         default=[
             "pymc",
+            "pymc_numba",
             "nutpie",
             "nutpie_lowrank",
             "numpyro",
@@ -572,6 +582,13 @@ def main() -> None:
     parser.add_argument("--tune", type=int, default=1000)
     parser.add_argument("--chains", type=int, default=4)
     parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument(
+        "--first-run",
+        type=int,
+        default=0,
+        help="seed of the first run (demonstrations and sampler); runs are first-run, "
+        "first-run + 1, ... so that runs made apart can be pooled",
+    )
     parser.add_argument(
         "--walk-steps", type=int, default=20000, help="PolicyWalk steps per chain (tune: 10%%)"
     )
