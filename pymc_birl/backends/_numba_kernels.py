@@ -258,12 +258,29 @@ def dense_lu_solve(a, n, b, out, transpose):
 @numba.njit(cache=True)
 def policy_matrix_csr(indptr, indices, data, n_a, hard, actions, probs, gamma, n_s):
     """CSR pointers, columns and values of ``M = I - gamma P_pi`` (diagonal always stored)."""
+    return _policy_rows(indptr, indices, data, n_a, hard, actions, probs, -gamma, n_s, True)
+
+
+@numba.njit(cache=True)
+def policy_csr(indptr, indices, data, n_a, hard, actions, probs, n_s):
+    """CSR of ``P_pi`` itself, each state's action rows merged into one row.
+
+    A stochastic policy's ``P_pi x`` otherwise reads every action's row of ``T``; the merged
+    rows hold each successor once (a gridworld's four actions share their five successors).
+    """
+    return _policy_rows(indptr, indices, data, n_a, hard, actions, probs, 1.0, n_s, False)
+
+
+@numba.njit(cache=True)
+def _policy_rows(indptr, indices, data, n_a, hard, actions, probs, scale, n_s, identity):
+    """CSR of ``identity * I + scale * P_pi`` (with ``identity`` the diagonal always stored)."""
     mark = np.full(n_s, -1, dtype=np.int64)
     pos = np.zeros(n_s, dtype=np.int64)
     nnz = 0
     for s in range(n_s):  # count
-        mark[s] = s
-        nnz += 1
+        if identity:
+            mark[s] = s
+            nnz += 1
         for a in range(n_a):
             if hard:
                 if a != actions[s]:
@@ -282,11 +299,12 @@ def policy_matrix_csr(indptr, indices, data, n_a, hard, actions, probs, gamma, n
     mark[:] = -1
     k_out = 0
     for s in range(n_s):
-        mark[s] = s
-        pos[s] = k_out
-        mi[k_out] = s
-        mx[k_out] = 1.0
-        k_out += 1
+        if identity:
+            mark[s] = s
+            pos[s] = k_out
+            mi[k_out] = s
+            mx[k_out] = 1.0
+            k_out += 1
         for a in range(n_a):
             if hard:
                 if a != actions[s]:
@@ -305,7 +323,7 @@ def policy_matrix_csr(indptr, indices, data, n_a, hard, actions, probs, gamma, n
                     mi[k_out] = j
                     mx[k_out] = 0.0
                     k_out += 1
-                mx[pos[j]] -= gamma * p * data[k]
+                mx[pos[j]] += scale * p * data[k]
         mp[s + 1] = k_out
     return mp, mi, mx
 
@@ -684,6 +702,25 @@ def soft_values(q, n_s, n_a, beta, out):
         for a in range(n_a):
             acc += np.exp(beta * (q[s * n_a + a] - mx))
         out[s] = mx + np.log(acc) / beta
+
+
+@numba.njit(cache=True)
+def soft_values_and_policy(q, n_s, n_a, beta, v_out, p_out):
+    """:func:`soft_values` into ``v_out`` and :func:`boltzmann` into ``p_out``, from one
+    pass of exponentials (the same values as the two apart, bit for bit)."""
+    for s in range(n_s):
+        mx = q[s * n_a]
+        for a in range(1, n_a):
+            if q[s * n_a + a] > mx:
+                mx = q[s * n_a + a]
+        tot = 0.0
+        for a in range(n_a):
+            e = np.exp(beta * (q[s * n_a + a] - mx))
+            p_out[s * n_a + a] = e
+            tot += e
+        v_out[s] = mx + np.log(tot) / beta
+        for a in range(n_a):
+            p_out[s * n_a + a] /= tot
 
 
 @numba.njit(cache=True)

@@ -13,7 +13,9 @@ Algorithm
     policy's matrix preconditions GMRES, and is renewed when the extra iterations have cost
     as much as a factorisation, or (hard operator) before a solve whose policy differs from
     the factor's in so many states that they would (see the private module
-    ``pymc_birl.backends._numba_kernels``).
+    ``pymc_birl.backends._numba_kernels``). A stochastic policy's ``P_pi`` is merged into
+    one sparse row per state before GMRES runs on it (a stochastic policy's ``P_pi x``
+    would otherwise read every action's row of ``T`` on every iteration).
     Everything runs natively; the only ``numba.objmode`` blocks (controlled callbacks from
     native code, not pytensor's object-mode fallback) fetch and store the thread's state.
 
@@ -375,15 +377,24 @@ def _solve(  # noqa: C901
         if not ok:
             return ints, floats, FAIL_FACTORIZATION
         meta = floats[K.F_META]
+    # GMRES applies P_pi some ten times per solve: for a stochastic policy, on its rows
+    # merged once (every action's row of T read each time costs more than the merge)
+    g_indptr, g_indices, g_data, g_n_a, g_actions = indptr, indices, data, n_a, actions
+    if not hard:
+        g_indptr, g_indices, g_data = K.policy_csr(
+            indptr, indices, data, n_a, False, actions, probs, n
+        )
+        g_n_a = 1
+        g_actions = np.zeros(n, dtype=np.int64)
     # one restart cycle with a stale factor; if that is not enough, a fresh factor, then a
     # fresh factor with (almost) no dropping
     its, ok = K.gmres(
-        indptr,
-        indices,
-        data,
-        n_a,
-        hard,
-        actions,
+        g_indptr,
+        g_indices,
+        g_data,
+        g_n_a,
+        True,
+        g_actions,
         probs,
         gamma,
         transpose,
@@ -409,12 +420,12 @@ def _solve(  # noqa: C901
             return ints, floats, FAIL_FACTORIZATION
         meta = floats[K.F_META]
         its2, ok = K.gmres(
-            indptr,
-            indices,
-            data,
-            n_a,
-            hard,
-            actions,
+            g_indptr,
+            g_indices,
+            g_data,
+            g_n_a,
+            True,
+            g_actions,
             probs,
             gamma,
             transpose,
@@ -557,7 +568,8 @@ def _forward_soft(
         K.csr_matvec(indptr, indices, data, v, tv)
         for i in range(n_s * n_a):
             q[i] = r[i] + gamma * tv[i]
-        K.soft_values(q, n_s, n_a, beta, v_new)
+        # the policy too: the Newton step needs it, and so does the state after the last
+        K.soft_values_and_policy(q, n_s, n_a, beta, v_new, probs)
         scale = max(1.0, K._inf_norm(v_new))
         for s in range(n_s):
             f[s] = v_new[s] - v[s]
@@ -571,7 +583,6 @@ def _forward_soft(
         if it == MAX_NEWTON_ITER:
             return FAIL_NEWTON
         it += 1
-        K.boltzmann(q, n_s, n_a, beta, probs)
         # inexact Newton: the inner accuracy tightens with the outer residual
         tol = (1.0 - gamma) * max(1e-2 * K.SOLVE_RTOL * scale, 1e-2 * min(1.0, residual) * fnorm)
         delta[:] = 0.0
@@ -600,7 +611,7 @@ def _forward_soft(
     meta = floats[K.F_META]
     floats[K.F_V][:] = v_new
     floats[K.F_Q][:] = q
-    K.boltzmann(q, n_s, n_a, beta, floats[K.F_POLICY])
+    floats[K.F_POLICY][:] = probs
     meta[K.M_HAS_WARM] = 1.0
     meta[K.M_LAST_ITERS] = it
     return OK
@@ -652,8 +663,7 @@ def _adjoint(
         for s in range(n_s):
             v[s] = q[s * n_a + actions[s]]
     else:
-        K.boltzmann(q, n_s, n_a, beta, probs)
-        K.soft_values(q, n_s, n_a, beta, v)
+        K.soft_values_and_policy(q, n_s, n_a, beta, v, probs)
     c = np.empty(n_s)
     K.csr_rmatvec(indptr, indices, data, g, c)
     for s in range(n_s):

@@ -1,4 +1,5 @@
-"""The numba solver's warm calls: exact answers, and the stale-factor rule keeps GMRES short."""
+"""The numba solver: warm calls give exact answers, the stale-factor rule keeps GMRES short,
+and the kernels of the soft solves compute what they replace."""
 
 import numpy as np
 import pytensor
@@ -46,3 +47,53 @@ def test_warm_hard_calls_renew_a_stale_factor(rng):
     )
     # measured: 3.6 per solve; 5.3 with the old rule (renew only past 500 changed rows)
     assert per_solve < 4.5
+
+
+def test_merged_policy_rows_match_the_policy_average_of_transitions(rng):
+    """GMRES of a stochastic policy runs on P_pi's rows merged once per solve: they must be
+    sum_a pi(a|s) T(s, a, .) (checked densely), with each successor stored once."""
+    pytest.importorskip("numba")
+    import scipy.sparse as sp
+
+    from pymc_birl.backends import _numba_kernels as K
+
+    mdp = envs.gridworld(6, 5, slip=0.2, discount=0.9, sparse=True)
+    n_s, n_a = mdp.n_states, mdp.n_actions
+    t = sp.csr_matrix(mdp.continuation_matrix)
+    t.sort_indices()
+    probs = rng.dirichlet(np.ones(n_a), size=n_s)
+    probs[3] = np.eye(n_a)[1]  # a deterministic row: zero weights are skipped
+    ip, ix, dx = (
+        np.asarray(a, dtype=d)
+        for a, d in ((t.indptr, np.int64), (t.indices, np.int64), (t.data, float))
+    )
+    pp, pi, px = K.policy_csr(ip, ix, dx, n_a, False, np.zeros(0, np.int64), probs.ravel(), n_s)
+    merged = sp.csr_matrix((px, pi, pp), shape=(n_s, n_s))
+    dense_t = t.toarray().reshape(n_s, n_a, n_s)
+    expected = np.einsum("sa,sat->st", probs, dense_t)
+    np.testing.assert_allclose(merged.toarray(), expected, rtol=0, atol=1e-15)
+    for s in range(n_s):  # each successor once per row
+        cols = pi[pp[s] : pp[s + 1]]
+        assert len(set(cols.tolist())) == cols.size
+        assert cols.size == np.count_nonzero(expected[s])
+
+
+def test_fused_soft_values_and_policy_equal_the_two_kernels(rng):
+    pytest.importorskip("numba")
+    from pymc_birl.backends import _numba_kernels as K
+
+    n_s, n_a, beta = 7, 3, 2.5
+    q = rng.normal(scale=4.0, size=n_s * n_a)
+    v_ref, p_ref = np.empty(n_s), np.empty(n_s * n_a)
+    K.soft_values(q, n_s, n_a, beta, v_ref)
+    K.boltzmann(q, n_s, n_a, beta, p_ref)
+    v, p = np.empty(n_s), np.empty(n_s * n_a)
+    K.soft_values_and_policy(q, n_s, n_a, beta, v, p)
+    np.testing.assert_array_equal(v, v_ref)
+    np.testing.assert_array_equal(p, p_ref)
+    # and against the definition: V = logsumexp(beta Q) / beta, pi = softmax(beta Q)
+    qs = q.reshape(n_s, n_a)
+    from scipy.special import logsumexp, softmax
+
+    np.testing.assert_allclose(v, logsumexp(beta * qs, axis=1) / beta, rtol=1e-14)
+    np.testing.assert_allclose(p.reshape(n_s, n_a), softmax(beta * qs, axis=1), rtol=1e-13)
