@@ -99,13 +99,17 @@ class BIRL:
             :func:`pymc_birl.backends.default_sampler` (nutpie if installed, numpyro on a GPU
             for large MDPs, else PyMC's NUTS); the method chosen is stored in
             ``idata.posterior.attrs["birl_fit_method"]`` and in ``fit_method``.
-            ``"nuts"``: PyMC's NUTS; ``"nutpie"``/``"numpyro"``/``"blackjax"``: the external
-            NUTS samplers (``pm.sample(nuts_sampler=...)``; nutpie gets its low-rank mass
-            matrix, ``low_rank_modified_mass_matrix=True``, up to
+            ``"nuts"``: PyMC's NUTS, compiled by numba when it is installed
+            (``compile_kwargs`` from :func:`pymc_birl.backends.pymc_compile_kwargs`: the
+            native Op, several times faster than the C backend);
+            ``"nutpie"``/``"numpyro"``/``"blackjax"``: the external NUTS samplers
+            (``pm.sample(nuts_sampler=...)``; nutpie gets its low-rank mass matrix,
+            ``low_rank_modified_mass_matrix=True``, up to
             :data:`pymc_birl.backends.LOW_RANK_MAX_DIM` dimensions unless
-            ``nuts_sampler_kwargs`` says otherwise); ``"metropolis"``: PyMC's
-            Metropolis; ``"policywalk"``: :class:`pymc_birl.PolicyWalk` (options ``delta``
-            and ``r_max``; default ``r_max = 3 * prior_scale``, ``delta = r_max / 10``);
+            ``nuts_sampler_kwargs`` says otherwise); ``"metropolis"``: PyMC's Metropolis,
+            compiled the same way; ``"policywalk"``: :class:`pymc_birl.PolicyWalk` (options
+            ``delta`` and ``r_max``; default ``r_max = 3 * prior_scale``,
+            ``delta = r_max / 10``);
             ``"advi"``: mean-field ADVI (options ``n`` iterations, default 20000, and
             ``draws``, default 1000), approximate; ``"map"``: ``pm.find_MAP``, a single
             point stored as one draw.
@@ -126,6 +130,11 @@ class BIRL:
             if method in ("nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk"):
                 if method in ("nutpie", "numpyro", "blackjax"):
                     opts["nuts_sampler"] = method
+                if method == "nuts":
+                    from pymc_birl.backends import pymc_compile_kwargs
+
+                    # PyMC's NUTS on the native numba Op (several times faster per gradient)
+                    opts["compile_kwargs"] = pymc_compile_kwargs(opts.get("compile_kwargs"))
                 if method in ("numpyro", "blackjax"):
                     from pymc_birl.backends import default_chain_method
 
@@ -135,7 +144,14 @@ class BIRL:
                         nuts_kwargs.setdefault("chain_method", chain_method)
                         opts["nuts_sampler_kwargs"] = nuts_kwargs
                 elif method == "metropolis":
-                    opts.setdefault("step", pm.Metropolis())
+                    if "step" not in opts:
+                        from pymc_birl.backends import pymc_compile_kwargs
+
+                        # on the native numba Op (PyMC's Metropolis evaluates the logp
+                        # twice per reward coordinate and draw)
+                        opts["step"] = pm.Metropolis(
+                            compile_kwargs=pymc_compile_kwargs(opts.pop("compile_kwargs", None))
+                        )
                 elif method == "policywalk":
                     opts.setdefault("step", self._policywalk_step(opts))
                 idata_kwargs = {"log_likelihood": True, **opts.pop("idata_kwargs", {})}

@@ -153,3 +153,36 @@ def test_nutpie_gets_the_low_rank_mass_matrix(problem, monkeypatch):
     with pytest.raises(_Stop):
         birl.fit(method="nutpie", nuts_sampler_kwargs={"low_rank_modified_mass_matrix": False})
     assert seen[-1]["nuts_sampler_kwargs"] == {"low_rank_modified_mass_matrix": False}
+
+
+def test_pymc_samplers_are_compiled_by_numba(problem, monkeypatch):
+    """fit(method="nuts") and fit(method="metropolis") run PyMC's samplers on the native
+    numba Op (mode="NUMBA") unless the user chose a mode."""
+    pytest.importorskip("numba")
+    import pymc as pm
+
+    seen, steps = [], []
+
+    class _Stop(Exception):
+        pass
+
+    def spy(**kwargs):
+        seen.append(kwargs)
+        raise _Stop
+
+    monkeypatch.setattr(pm, "sample", spy)
+    monkeypatch.setattr(pm, "Metropolis", lambda **kwargs: steps.append(kwargs) or "step")
+    birl = BIRL(*problem, beta=4.0)
+    with pytest.raises(_Stop):
+        birl.fit(method="nuts")
+    assert seen[-1]["compile_kwargs"] == {"mode": "NUMBA"}
+    with pytest.raises(_Stop):
+        birl.fit(method="nuts", compile_kwargs={"mode": "FAST_RUN"})
+    assert seen[-1]["compile_kwargs"] == {"mode": "FAST_RUN"}
+    with pytest.raises(_Stop):
+        birl.fit(method="metropolis")
+    assert steps[-1] == {"compile_kwargs": {"mode": "NUMBA"}}
+    assert seen[-1]["step"] == "step" and "compile_kwargs" not in seen[-1]
+    with pytest.raises(_Stop):
+        birl.fit(method="policywalk")
+    assert "compile_kwargs" not in seen[-1]

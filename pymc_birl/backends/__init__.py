@@ -13,9 +13,11 @@ Every sampler runs :func:`pymc_birl.build_birl_model` models unchanged::
     pm.sample(nuts_sampler="nutpie")     # numba backend, chains as threads
     pm.sample(nuts_sampler="numpyro")    # JAX backend (CPU or GPU)
     pm.sample(nuts_sampler="blackjax")   # JAX backend
+    pm.sample(compile_kwargs={"mode": "NUMBA"})  # PyMC's NUTS on the native numba Op
     pm.sample()                          # PyMC's NUTS, C backend, chains as processes
 
-or :func:`sample`, which picks the fastest available one (:func:`default_sampler`).
+or :func:`sample`, which picks the fastest available one (:func:`default_sampler`) and
+compiles PyMC's own NUTS with numba (:func:`pymc_compile_kwargs`).
 
 Trade-offs (2-core CPU; ``benchmarks/bench_backends.py`` measures them):
 
@@ -25,8 +27,11 @@ Trade-offs (2-core CPU; ``benchmarks/bench_backends.py`` measures them):
   afterwards (kernels are cached on disk). Its low-rank mass-matrix adaptation
   (``low_rank_modified_mass_matrix=True``) helps the strongly correlated reward posteriors
   of small MDPs (up to a few hundred reward dimensions); :func:`sample` turns it on there.
-- **PyMC NUTS** (C backend): no extra dependency; the same solver in Python/scipy, several
-  times slower per gradient than nutpie on small and medium MDPs.
+- **PyMC NUTS**: with ``compile_kwargs={"mode": "NUMBA"}`` it runs the native Op too
+  (measured on a 5x5 gridworld: 8.5 times the ESS per second of the C backend, for about
+  12 s more compilation; :func:`sample` and ``BIRL.fit`` ask for it whenever numba is
+  installed, which pytensor requires). On the default C backend the solver runs in
+  Python/scipy, several times slower per gradient.
 - **numpyro / blackjax** (JAX): the route to GPUs and to many vectorised chains
   (``chain_method="vectorized"``). Pure JAX has no warm start across calls (every
   gradient solves from scratch) and no sparse direct solver: up to a few hundred states
@@ -54,6 +59,7 @@ __all__ = [
     "sample",
     "clear_cache",
     "default_chain_method",
+    "pymc_compile_kwargs",
     "LOW_RANK_MAX_DIM",
     "register_numba",
     "register_jax",
@@ -213,7 +219,8 @@ def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
         Passed to :func:`pymc.sample`. For nutpie, ``nuts_sampler_kwargs`` gets
         ``low_rank_modified_mass_matrix=True`` on models of at most
         :data:`LOW_RANK_MAX_DIM` dimensions unless given; for numpyro and blackjax,
-        ``chain_method`` from :func:`default_chain_method` unless given.
+        ``chain_method`` from :func:`default_chain_method` unless given; for PyMC's NUTS,
+        ``compile_kwargs`` from :func:`pymc_compile_kwargs`.
 
     Returns
     -------
@@ -229,6 +236,8 @@ def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
     sampler_kwargs = dict(kwargs.pop("nuts_sampler_kwargs", None) or {})
     if sampler == "nutpie" and n_dim <= LOW_RANK_MAX_DIM:
         sampler_kwargs.setdefault("low_rank_modified_mass_matrix", True)
+    if sampler == "pymc":
+        kwargs["compile_kwargs"] = pymc_compile_kwargs(kwargs.get("compile_kwargs"))
     chain_method = default_chain_method(sampler, kwargs.get("chains"))
     if chain_method is not None:
         sampler_kwargs.setdefault("chain_method", chain_method)
@@ -237,6 +246,28 @@ def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
     _log.info("pymc_birl.backends.sample: nuts_sampler=%r", sampler)
     with model:
         return pm.sample(nuts_sampler=sampler, **kwargs)
+
+
+def pymc_compile_kwargs(compile_kwargs: dict | None = None) -> dict:
+    """``compile_kwargs`` for PyMC's own samplers (NUTS, Metropolis): ``mode="NUMBA"``.
+
+    On the numba backend the Op's solver runs natively, with warm starts; on the C backend
+    it runs in Python (measured on a 5x5 gridworld: 8.5 times the ESS per second for PyMC's
+    NUTS, 9 times faster Metropolis draws; the graph then takes some 10 s more to compile).
+    A ``mode`` already given is kept; without numba, the given kwargs come back unchanged.
+
+    Examples
+    --------
+    >>> from pymc_birl.backends import pymc_compile_kwargs
+    >>> pymc_compile_kwargs()
+    {'mode': 'NUMBA'}
+    >>> pymc_compile_kwargs({"mode": "FAST_RUN"})
+    {'mode': 'FAST_RUN'}
+    """
+    out = dict(compile_kwargs or {})
+    if find_spec("numba") is not None:
+        out.setdefault("mode", "NUMBA")
+    return out
 
 
 def default_chain_method(sampler: str, chains: int | None = None) -> str | None:

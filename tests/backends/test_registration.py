@@ -143,3 +143,27 @@ def test_sample_helper_picks_a_sampler():
     model = build_birl_model(mdp, demos, beta=5.0, bellman="soft")
     idata = backends.sample(model, draws=30, tune=30, chains=1, progressbar=False)
     assert idata.posterior["reward"].shape[-1] == 9
+
+
+def test_sample_helper_compiles_pymc_nuts_with_numba(monkeypatch):
+    """backends.sample(nuts_sampler="pymc") asks PyMC for the numba backend, keeping a mode
+    the caller gave; the external samplers get no compile_kwargs."""
+    pytest.importorskip("numba")
+    import pymc as pm
+
+    from pymc_birl import build_birl_model, simulate_demonstrations
+
+    seen = []
+    monkeypatch.setattr(pm, "sample", lambda **kwargs: seen.append(kwargs))
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    demos = simulate_demonstrations(
+        mdp, np.eye(9)[-1], beta=5.0, n_trajectories=2, horizon=3, rng=0
+    )
+    model = build_birl_model(mdp, demos, beta=5.0)
+    backends.sample(model, nuts_sampler="pymc")
+    assert seen[-1]["compile_kwargs"] == {"mode": "NUMBA"}
+    backends.sample(model, nuts_sampler="pymc", compile_kwargs={"mode": "FAST_COMPILE"})
+    assert seen[-1]["compile_kwargs"] == {"mode": "FAST_COMPILE"}
+    backends.sample(model, nuts_sampler="nutpie")
+    assert "compile_kwargs" not in seen[-1]
+    assert backends.pymc_compile_kwargs({"mode": "JAX", "x": 1}) == {"mode": "JAX", "x": 1}
