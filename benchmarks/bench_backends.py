@@ -29,10 +29,10 @@ Writes ``benchmarks/results/backends.json`` (``--json``) with every number print
    Metropolis (PyMC's, which updates one coordinate at a time, on the numba Op; four times
    the NUTS draws).
 3. Against the field's baseline: PolicyWalk (``pymc_birl.PolicyWalk``, the grid-walk MH of
-   Ramachandran & Amir 2007 with warm-started policy iteration) on the same problems in the
-   same run, and ``x_policywalk``, the ratio of each sampler's ESS/s to PolicyWalk's
-   (median over runs of the per-run ratio). ValueWalk (PyMC NUTS on the value
-   parametrisation) is a row too.
+   Ramachandran & Amir 2007 with warm-started policy iteration, on the numba Op) on the
+   same problems in the same run, and ``x_policywalk``, the ratio of each sampler's ESS/s
+   to PolicyWalk's (median over runs of the per-run ratio). ValueWalk (PyMC NUTS on the
+   value parametrisation) is a row too.
 4. Scaling: least-squares exponents of time per gradient and of ESS/s against the number
    of states.
 
@@ -335,16 +335,22 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         # PolicyWalk (Ramachandran & Amir 2007; pymc_birl.PolicyWalk, warm-started policy
         # iteration, MH on the posterior ratio with the model's own prior) on the box
         # [-3, 3]^n of grid step 0.25; ValueWalk: PyMC NUTS on the value parametrisation
-        # with a dense mass matrix (see docs/samplers.md)
+        # with a dense mass matrix (see docs/samplers.md). Both on the native numba Op, as
+        # BIRL.fit runs them: the baseline gets the same fast solver (PolicyWalk measured
+        # 5x faster per step than with the C backend's Python-level solve)
         from pymc_birl import PolicyWalk
+        from pymc_birl.backends import pymc_compile_kwargs
 
+        compile_kwargs = pymc_compile_kwargs()
         start = time.perf_counter()
         with model:
             if sampler == "policywalk":
-                step = PolicyWalk([model["reward"]], delta=0.25, r_max=3.0)
+                step = PolicyWalk(
+                    [model["reward"]], delta=0.25, r_max=3.0, compile_kwargs=compile_kwargs
+                )
                 extra = {"step": step}
             else:
-                extra = {"init": "jitter+adapt_full"}
+                extra = {"init": "jitter+adapt_full", "compile_kwargs": compile_kwargs}
             idata = pm.sample(
                 cores=min(chains, os.cpu_count() or 1),
                 **common,

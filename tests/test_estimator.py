@@ -156,8 +156,8 @@ def test_nutpie_gets_the_low_rank_mass_matrix(problem, monkeypatch):
 
 
 def test_pymc_samplers_are_compiled_by_numba(problem, monkeypatch):
-    """fit(method="nuts") and fit(method="metropolis") run PyMC's samplers on the native
-    numba Op (mode="NUMBA") unless the user chose a mode."""
+    """fit(method="nuts" | "metropolis" | "policywalk") run on the native numba Op
+    (mode="NUMBA") unless the user chose a mode."""
     pytest.importorskip("numba")
     import pymc as pm
 
@@ -186,3 +186,4 @@ def test_pymc_samplers_are_compiled_by_numba(problem, monkeypatch):
     with pytest.raises(_Stop):
         birl.fit(method="policywalk")
     assert "compile_kwargs" not in seen[-1]
+    assert seen[-1]["step"]._logp.maker.linker.__class__.__name__ == "NumbaLinker"
