@@ -130,20 +130,28 @@ def test_auto_method_uses_the_default_sampler(problem, monkeypatch):
     assert birl.fit_method == "nuts" and idata.posterior.attrs["birl_fit_method"] == "nuts"
 
 
-def test_nutpie_gets_the_low_rank_mass_matrix(problem, monkeypatch):
-    """fit(method="nutpie") asks for nutpie's low-rank mass matrix unless told otherwise."""
+class _Stop(Exception):
+    pass
+
+
+@pytest.fixture
+def sample_spy(monkeypatch):
+    """Replaces pm.sample: records its keyword arguments, then stops the fit (``_Stop``)."""
     import pymc as pm
 
     seen = []
-
-    class _Stop(Exception):
-        pass
 
     def spy(**kwargs):
         seen.append(kwargs)
         raise _Stop
 
     monkeypatch.setattr(pm, "sample", spy)
+    return seen
+
+
+def test_nutpie_gets_the_low_rank_mass_matrix(problem, sample_spy):
+    """fit(method="nutpie") asks for nutpie's low-rank mass matrix unless told otherwise."""
+    seen = sample_spy
     mdp, demos = problem
     birl = BIRL(mdp, demos, beta=4.0)
     with pytest.raises(_Stop):
@@ -155,22 +163,13 @@ def test_nutpie_gets_the_low_rank_mass_matrix(problem, monkeypatch):
     assert seen[-1]["nuts_sampler_kwargs"] == {"low_rank_modified_mass_matrix": False}
 
 
-def test_pymc_samplers_are_compiled_by_numba(problem, monkeypatch):
+def test_pymc_samplers_are_compiled_by_numba(problem, sample_spy, monkeypatch):
     """fit(method="nuts" | "metropolis" | "policywalk") run on the native numba Op
     (mode="NUMBA") unless the user chose a mode."""
     pytest.importorskip("numba")
     import pymc as pm
 
-    seen, steps = [], []
-
-    class _Stop(Exception):
-        pass
-
-    def spy(**kwargs):
-        seen.append(kwargs)
-        raise _Stop
-
-    monkeypatch.setattr(pm, "sample", spy)
+    seen, steps = sample_spy, []
     monkeypatch.setattr(pm, "Metropolis", lambda **kwargs: steps.append(kwargs) or "step")
     birl = BIRL(*problem, beta=4.0)
     with pytest.raises(_Stop):

@@ -691,23 +691,10 @@ def gmres(
 
 # ---------------------------------------------------------------------- Bellman pieces
 @numba.njit(cache=True)
-def soft_values(q, n_s, n_a, beta, out):
-    """``out[s] = (1 / beta) logsumexp(beta q[s, :])`` (``q`` flat, row-major)."""
-    for s in range(n_s):
-        mx = q[s * n_a]
-        for a in range(1, n_a):
-            if q[s * n_a + a] > mx:
-                mx = q[s * n_a + a]
-        acc = 0.0
-        for a in range(n_a):
-            acc += np.exp(beta * (q[s * n_a + a] - mx))
-        out[s] = mx + np.log(acc) / beta
-
-
-@numba.njit(cache=True)
 def soft_values_and_policy(q, n_s, n_a, beta, v_out, p_out):
-    """:func:`soft_values` into ``v_out`` and :func:`boltzmann` into ``p_out``, from one
-    pass of exponentials (the same values as the two apart, bit for bit)."""
+    """Soft values ``v_out[s] = (1 / beta) logsumexp(beta q[s, :])`` and the Boltzmann
+    policy ``p_out[s, :] = softmax(beta q[s, :])`` (``q``, ``p_out`` flat, row-major), from
+    one pass of exponentials."""
     for s in range(n_s):
         mx = q[s * n_a]
         for a in range(1, n_a):
@@ -721,23 +708,6 @@ def soft_values_and_policy(q, n_s, n_a, beta, v_out, p_out):
         v_out[s] = mx + np.log(tot) / beta
         for a in range(n_a):
             p_out[s * n_a + a] /= tot
-
-
-@numba.njit(cache=True)
-def boltzmann(q, n_s, n_a, beta, out):
-    """Boltzmann policy of ``q`` (flat) into ``out`` (flat)."""
-    for s in range(n_s):
-        mx = q[s * n_a]
-        for a in range(1, n_a):
-            if q[s * n_a + a] > mx:
-                mx = q[s * n_a + a]
-        tot = 0.0
-        for a in range(n_a):
-            e = np.exp(beta * (q[s * n_a + a] - mx))
-            out[s * n_a + a] = e
-            tot += e
-        for a in range(n_a):
-            out[s * n_a + a] /= tot
 
 
 @numba.njit(cache=True)

@@ -388,38 +388,11 @@ def _solve(  # noqa: C901
         g_actions = np.zeros(n, dtype=np.int64)
     # one restart cycle with a stale factor; if that is not enough, a fresh factor, then a
     # fresh factor with (almost) no dropping
-    its, ok = K.gmres(
-        g_indptr,
-        g_indices,
-        g_data,
-        g_n_a,
-        True,
-        g_actions,
-        probs,
-        gamma,
-        transpose,
-        ints,
-        floats,
-        b,
-        x,
-        tol,
-        K.GMRES_CYCLES if renew else 1,
-    )
-    total = its
+    total = 0
     drop = K.ILU_DROP
     attempt = 0
-    while not ok and attempt < 2:
-        if renew:
-            drop *= K.ILU_RETRY_FACTOR
-        renew = True
-        attempt += 1
-        ints, floats, ok = _refactor(
-            op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, ints, floats, drop
-        )
-        if not ok:
-            return ints, floats, FAIL_FACTORIZATION
-        meta = floats[K.F_META]
-        its2, ok = K.gmres(
+    while True:
+        its, ok = K.gmres(
             g_indptr,
             g_indices,
             g_data,
@@ -434,10 +407,21 @@ def _solve(  # noqa: C901
             b,
             x,
             tol,
-            K.GMRES_CYCLES,
+            K.GMRES_CYCLES if renew else 1,
         )
-        total += its2
-        its = its2
+        total += its
+        if ok or attempt == 2:
+            break
+        if renew:
+            drop *= K.ILU_RETRY_FACTOR
+        renew = True
+        attempt += 1
+        ints, floats, factored = _refactor(
+            op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, ints, floats, drop
+        )
+        if not factored:
+            return ints, floats, FAIL_FACTORIZATION
+        meta = floats[K.F_META]
     if not ok:
         return ints, floats, FAIL_LINEAR_SOLVE
     meta[K.M_N_KRYLOV] += total

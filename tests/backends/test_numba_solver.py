@@ -1,5 +1,5 @@
 """The numba solver: warm calls give exact answers, the stale-factor rule keeps GMRES short,
-and the kernels of the soft solves compute what they replace."""
+and the kernels of the soft solves match their definitions."""
 
 import numpy as np
 import pytensor
@@ -78,22 +78,16 @@ def test_merged_policy_rows_match_the_policy_average_of_transitions(rng):
         assert cols.size == np.count_nonzero(expected[s])
 
 
-def test_fused_soft_values_and_policy_equal_the_two_kernels(rng):
+def test_soft_values_and_policy_match_logsumexp_and_softmax(rng):
     pytest.importorskip("numba")
+    from scipy.special import logsumexp, softmax
+
     from pymc_birl.backends import _numba_kernels as K
 
     n_s, n_a, beta = 7, 3, 2.5
-    q = rng.normal(scale=4.0, size=n_s * n_a)
-    v_ref, p_ref = np.empty(n_s), np.empty(n_s * n_a)
-    K.soft_values(q, n_s, n_a, beta, v_ref)
-    K.boltzmann(q, n_s, n_a, beta, p_ref)
+    q = rng.normal(scale=40.0, size=n_s * n_a)  # large: the max must be shifted out
     v, p = np.empty(n_s), np.empty(n_s * n_a)
     K.soft_values_and_policy(q, n_s, n_a, beta, v, p)
-    np.testing.assert_array_equal(v, v_ref)
-    np.testing.assert_array_equal(p, p_ref)
-    # and against the definition: V = logsumexp(beta Q) / beta, pi = softmax(beta Q)
     qs = q.reshape(n_s, n_a)
-    from scipy.special import logsumexp, softmax
-
     np.testing.assert_allclose(v, logsumexp(beta * qs, axis=1) / beta, rtol=1e-14)
     np.testing.assert_allclose(p.reshape(n_s, n_a), softmax(beta * qs, axis=1), rtol=1e-13)
