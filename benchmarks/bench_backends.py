@@ -337,7 +337,7 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         # [-3, 3]^n of grid step 0.25; ValueWalk: PyMC NUTS on the value parametrisation
         # with a dense mass matrix (see docs/samplers.md). Both on the native numba Op, as
         # BIRL.fit runs them: the baseline gets the same fast solver (PolicyWalk measured
-        # 5x faster per step than with the C backend's Python-level solve)
+        # 2.4-5x faster per step than with the C backend's Python-level solve)
         from pymc_birl import PolicyWalk
         from pymc_birl.backends import pymc_compile_kwargs
 

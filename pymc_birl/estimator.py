@@ -215,7 +215,7 @@ class BIRL:
         delta = float(opts.pop("delta", r_max / 10))
         from pymc_birl.backends import pymc_compile_kwargs
 
-        # its logp on the native numba Op: measured 5x faster per step than the C backend
+        # its logp on the native numba Op: measured 2.4-5x faster per step than on the C backend
         return PolicyWalk(
             [self.model["reward"]],
             delta=delta,
