@@ -13,6 +13,7 @@ import numpy as np
 import pymc as pm
 import xarray as xr
 
+from pymc_birl.backends import pymc_compile_kwargs
 from pymc_birl.demonstrations import Demonstrations
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.model import build_birl_model
@@ -131,8 +132,6 @@ class BIRL:
                 if method in ("nutpie", "numpyro", "blackjax"):
                     opts["nuts_sampler"] = method
                 if method == "nuts":
-                    from pymc_birl.backends import pymc_compile_kwargs
-
                     # PyMC's NUTS on the native numba Op (several times faster per gradient)
                     opts["compile_kwargs"] = pymc_compile_kwargs(opts.get("compile_kwargs"))
                 if method in ("numpyro", "blackjax"):
@@ -143,17 +142,16 @@ class BIRL:
                         nuts_kwargs = dict(opts.pop("nuts_sampler_kwargs", None) or {})
                         nuts_kwargs.setdefault("chain_method", chain_method)
                         opts["nuts_sampler_kwargs"] = nuts_kwargs
-                elif method == "metropolis":
-                    if "step" not in opts:
-                        from pymc_birl.backends import pymc_compile_kwargs
-
-                        # on the native numba Op (PyMC's Metropolis evaluates the logp
-                        # twice per reward coordinate and draw)
-                        opts["step"] = pm.Metropolis(
-                            compile_kwargs=pymc_compile_kwargs(opts.pop("compile_kwargs", None))
-                        )
-                elif method == "policywalk":
-                    opts.setdefault("step", self._policywalk_step(opts))
+                elif method == "metropolis" and "step" not in opts:
+                    # on the native numba Op (PyMC's Metropolis evaluates the logp twice per
+                    # reward coordinate and draw)
+                    opts["step"] = pm.Metropolis(
+                        compile_kwargs=pymc_compile_kwargs(opts.pop("compile_kwargs", None))
+                    )
+                elif method == "policywalk" and "step" not in opts:
+                    # built only when needed: it compiles the logp, and takes delta, r_max
+                    # and compile_kwargs out of the options
+                    opts["step"] = self._policywalk_step(opts)
                 idata_kwargs = {"log_likelihood": True, **opts.pop("idata_kwargs", {})}
                 if method == "nutpie":
                     # PyMC ignores idata_kwargs for nutpie (with a warning); the log
@@ -213,8 +211,6 @@ class BIRL:
         scale = float(self.model_options.get("prior_scale", 1.0))
         r_max = float(opts.pop("r_max", 3.0 * scale))
         delta = float(opts.pop("delta", r_max / 10))
-        from pymc_birl.backends import pymc_compile_kwargs
-
         # its logp on the native numba Op: measured 2.4-5x faster per step than on the C backend
         return PolicyWalk(
             [self.model["reward"]],

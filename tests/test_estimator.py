@@ -186,3 +186,15 @@ def test_pymc_samplers_are_compiled_by_numba(problem, sample_spy, monkeypatch):
         birl.fit(method="policywalk")
     assert "compile_kwargs" not in seen[-1]
     assert seen[-1]["step"]._logp.maker.linker.__class__.__name__ == "NumbaLinker"
+
+
+def test_a_given_step_is_used_as_is(problem, sample_spy):
+    """fit(method="metropolis" | "policywalk", step=...) passes the user's step on and
+    builds none of its own (which would compile a logp for nothing)."""
+    birl = BIRL(*problem, beta=4.0)
+    mine = object()
+    for method in ("metropolis", "policywalk"):
+        with pytest.raises(_Stop):
+            birl.fit(method=method, step=mine, compile_kwargs={"mode": "FAST_RUN"})
+        assert sample_spy[-1]["step"] is mine
+        assert sample_spy[-1]["compile_kwargs"] == {"mode": "FAST_RUN"}
