@@ -77,7 +77,8 @@ M_REFACTOR = 15  # 1: refactor before the next sparse solve
 M_DROP = 16  # drop tolerance of the stored ILU factor
 M_BASE_ITERS = 17  # GMRES iterations of the first solve with the stored factor (-1: none yet)
 M_DENSE_MODE = 18  # 1: dense LU solves (small S or variable dynamics), 0: ILU + GMRES
-N_META = 19
+M_N_PATCH = 19  # factors patched in the rows where a deterministic policy changed (statistics)
+N_META = 20
 
 FACTOR_DENSE = 1.0
 FACTOR_SPARSE = 2.0
@@ -370,6 +371,65 @@ def _grow(a, need):
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, ud, thresh):
+    """Eliminate row ``i`` (scattered into ``w``, its columns in ``cols[:nz]``, those left of
+    the diagonal in the heap) against the rows of ``U`` above it, in increasing column order.
+
+    Row ``k`` of ``U`` is ``ui/ux[u_start[k]:u_end[k]]``. Multipliers below ``thresh`` are
+    dropped. Returns the row's new number of columns and the multiply-adds done.
+    """
+    work = 0
+    while hsize > 0:
+        k, hsize = _heap_pop(heap, hsize)
+        wk = w[k]
+        if wk == 0.0:
+            continue
+        wk /= ud[k]
+        if abs(wk) < thresh:
+            w[k] = 0.0
+            continue
+        w[k] = wk
+        for p in range(u_start[k], u_end[k]):
+            j = ui[p]
+            if mark[j] != i:
+                mark[j] = i
+                w[j] = 0.0
+                cols[nz] = j
+                nz += 1
+                if j < i:
+                    hsize = _heap_push(heap, hsize, j)
+            w[j] -= wk * ux[p]
+        work += u_end[k] - u_start[k]
+    return nz, work
+
+
+@numba.njit(cache=True, inline="always")
+def _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu):
+    """Gather the eliminated row ``i`` into ``L`` (from ``nl``) and ``U`` (from ``nu``),
+    dropping entries below ``thresh`` (never the diagonal); clears ``w``.
+
+    The arrays must have room for ``nz`` more entries. Returns ``(diagonal, nl, nu)``.
+    """
+    diag = 0.0
+    for t in range(nz):
+        j = cols[t]
+        x = w[j]
+        w[j] = 0.0
+        if j == i:
+            diag = x
+        elif x != 0.0 and abs(x) >= thresh:
+            if j < i:
+                li[nl] = j
+                lx[nl] = x
+                nl += 1
+            else:
+                ui[nu] = j
+                ux[nu] = x
+                nu += 1
+    return diag, nl, nu
+
+
 @numba.njit(cache=True)
 def ilut(mp, mi, mx, n, drop):
     """Incomplete LU of the CSR matrix ``M`` with threshold dropping (Saad's ILUT).
@@ -396,6 +456,8 @@ def ilut(mp, mi, mx, n, drop):
     mark = np.full(n, -1, dtype=np.int64)
     cols = np.empty(n, dtype=np.int64)
     heap = np.empty(n, dtype=np.int64)
+    u_start = up[:-1]
+    u_end = up[1:]
     nl = 0
     nu = 0
     work = 0
@@ -413,27 +475,10 @@ def ilut(mp, mi, mx, n, drop):
             if j < i:
                 hsize = _heap_push(heap, hsize, j)
         thresh = drop * np.sqrt(norm)
-        while hsize > 0:
-            k, hsize = _heap_pop(heap, hsize)
-            wk = w[k]
-            if wk == 0.0:
-                continue
-            wk /= ud[k]
-            if abs(wk) < thresh:
-                w[k] = 0.0
-                continue
-            w[k] = wk
-            for p in range(up[k], up[k + 1]):
-                j = ui[p]
-                if mark[j] != i:
-                    mark[j] = i
-                    w[j] = 0.0
-                    cols[nz] = j
-                    nz += 1
-                    if j < i:
-                        hsize = _heap_push(heap, hsize, j)
-                w[j] -= wk * ux[p]
-            work += up[k + 1] - up[k]
+        nz, row_work = _ilut_eliminate(
+            i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, ud, thresh
+        )
+        work += row_work
         # (checked here: rebinding the arrays every row costs reference counting)
         if nl + nz > li.size:
             li = _grow(li, nl + nz)
@@ -441,26 +486,133 @@ def ilut(mp, mi, mx, n, drop):
         if nu + nz > ui.size:
             ui = _grow(ui, nu + nz)
             ux = _grow(ux, nu + nz)
-        diag = 0.0
-        for t in range(nz):
-            j = cols[t]
-            x = w[j]
-            w[j] = 0.0
-            if j == i:
-                diag = x
-            elif x != 0.0 and abs(x) >= thresh:
-                if j < i:
-                    li[nl] = j
-                    lx[nl] = x
-                    nl += 1
-                else:
-                    ui[nu] = j
-                    ux[nu] = x
-                    nu += 1
-        ud[i] = diag
+        ud[i], nl, nu = _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu)
         lp[i + 1] = nl
         up[i + 1] = nu
     return lp, li[:nl].copy(), lx[:nl].copy(), up, ui[:nu].copy(), ux[:nu].copy(), ud, work
+
+
+@numba.njit(cache=True)
+def ilut_patch_rows(
+    lp, li, lx, up, ui, ux, ud, changed, depth, indptr, indices, data, n_a, actions, gamma, drop
+):
+    """The ILUT factor refactored near the rows ``changed`` (increasing), where the
+    deterministic policy ``actions`` differs from the factor's.
+
+    The rows refactored are the changed ones and the rows that read them through ``L``, up
+    to ``depth`` links away; each is eliminated afresh against the current rows of ``U``.
+    Rows further down keep their old elimination, so the result is a slightly inexact
+    preconditioner, as a stale factor is. Measured on a 10^4-state gridworld (gamma 0.95,
+    random flips): 5 / 20 / 100 changed rows cost a fresh factor's 6 GMRES iterations plus
+    5 / 10 / 28 unpatched, 5 / 10 / 27 with only the changed rows refactored, and 1 / 1 / 2
+    at depth 2 (8x the changed rows refactored). The cost is that of those rows plus one
+    copy of the factor, against the whole :func:`ilut`. Returns the factor's arrays like
+    :func:`ilut`.
+    """
+    n = ud.size
+    # the rows to refactor: one pass down L (lower triangular, so a row's links are decided
+    # before the row itself), keeping each row's distance from a changed row
+    dist = np.full(n, depth + 1, dtype=np.int64)
+    for t in range(changed.size):
+        dist[changed[t]] = 0
+    n_rows = 0
+    for j in range(n):
+        for p in range(lp[j], lp[j + 1]):
+            d = dist[li[p]] + 1
+            if d < dist[j]:
+                dist[j] = d
+        if dist[j] <= depth:
+            n_rows += 1
+    rows = np.empty(n_rows, dtype=np.int64)
+    c = 0
+    for j in range(n):
+        if dist[j] <= depth:
+            rows[c] = j
+            c += 1
+    # per-row [start, end) into the value arrays; refactored rows are appended at the end
+    l_start = lp[:-1].copy()
+    l_end = lp[1:].copy()
+    u_start = up[:-1].copy()
+    u_end = up[1:].copy()
+    extra = 0
+    for t in range(rows.size):
+        i = rows[t]
+        extra += 2 * (lp[i + 1] - lp[i] + up[i + 1] - up[i]) + 8
+    nl = li.size
+    nu = ui.size
+    li2 = np.empty(nl + extra, dtype=np.int64)
+    lx2 = np.empty(nl + extra)
+    ui2 = np.empty(nu + extra, dtype=np.int64)
+    ux2 = np.empty(nu + extra)
+    li2[:nl] = li
+    lx2[:nl] = lx
+    ui2[:nu] = ui
+    ux2[:nu] = ux
+    ud2 = ud.copy()
+    w = np.zeros(n)
+    mark = np.full(n, -1, dtype=np.int64)
+    cols = np.empty(n, dtype=np.int64)
+    heap = np.empty(n, dtype=np.int64)
+    work = 0
+    for t in range(rows.size):
+        i = rows[t]
+        # row i of M: the identity minus gamma times the chosen action's row of T
+        w[i] = 1.0
+        mark[i] = i
+        cols[0] = i
+        nz = 1
+        hsize = 0
+        row = i * n_a + actions[i]
+        for k in range(indptr[row], indptr[row + 1]):
+            j = indices[k]
+            if mark[j] != i:
+                mark[j] = i
+                w[j] = 0.0
+                cols[nz] = j
+                nz += 1
+                if j < i:
+                    hsize = _heap_push(heap, hsize, j)
+            w[j] -= gamma * data[k]
+        norm = 0.0
+        for c in range(nz):
+            norm += w[cols[c]] * w[cols[c]]
+        thresh = drop * np.sqrt(norm)
+        nz, row_work = _ilut_eliminate(
+            i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui2, ux2, ud2, thresh
+        )
+        work += row_work
+        if nl + nz > li2.size:
+            li2 = _grow(li2, nl + nz)
+            lx2 = _grow(lx2, nl + nz)
+        if nu + nz > ui2.size:
+            ui2 = _grow(ui2, nu + nz)
+            ux2 = _grow(ux2, nu + nz)
+        l_start[i] = nl
+        u_start[i] = nu
+        ud2[i], nl, nu = _ilut_store(i, nz, w, cols, thresh, li2, lx2, nl, ui2, ux2, nu)
+        l_end[i] = nl
+        u_end[i] = nu
+    lp3, li3, lx3 = _compact_rows(l_start, l_end, li2, lx2)
+    up3, ui3, ux3 = _compact_rows(u_start, u_end, ui2, ux2)
+    return lp3, li3, lx3, up3, ui3, ux3, ud2, work
+
+
+@numba.njit(cache=True)
+def _compact_rows(start, end, idx, val):
+    """CSR arrays of the rows ``idx/val[start[i]:end[i]]``."""
+    n = start.size
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        ptr[i + 1] = ptr[i] + end[i] - start[i]
+    out_i = np.empty(ptr[n], dtype=np.int64)
+    out_v = np.empty(ptr[n])
+    for i in range(n):
+        o = ptr[i]
+        for p in range(start[i], end[i]):
+            out_i[o] = idx[p]
+            out_v[o] = val[p]
+            o += 1
+    return ptr, out_i, out_v
 
 
 @numba.njit(cache=True)
@@ -553,29 +705,33 @@ def _inf_norm(x):
 
 
 @numba.njit(cache=True)
-def _residual(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, b, x, r, w):
+def _residual(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, b, x, tol, r, w):
     """``r = b - M x``; returns ``(|r|_inf, rounding floor of |r|_inf)``.
 
     The floor is what rounding alone leaves in the residual,
     ``16 eps max_i (|b| + |x| + gamma |P| |x|)_i``: no solver gets below it, so asking for
-    less would never stop (the adjoint's column sums of ``P`` can be large).
+    less would never stop (the adjoint's column sums of ``P`` can be large). It costs one
+    more product with ``P`` and matters only above ``tol``: a residual within ``tol`` gets
+    a floor of 0.
     """
     n = b.size
     apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, x, w)
+    rmax = 0.0
     for i in range(n):
         r[i] = b[i] - w[i]
+        a = abs(r[i])
+        if a > rmax:
+            rmax = a
+    if rmax <= tol:
+        return rmax, 0.0
     for i in range(n):
         w[i] = abs(x[i])
     if transpose:
         policy_rmatvec(indptr, indices, data, n_a, hard, actions, probs, w, r[n:])
     else:
         policy_matvec(indptr, indices, data, n_a, hard, actions, probs, w, r[n:])
-    rmax = 0.0
     fmax = 0.0
     for i in range(n):
-        a = abs(r[i])
-        if a > rmax:
-            rmax = a
         f = abs(b[i]) + w[i] + gamma * r[n + i]
         if f > fmax:
             fmax = f
@@ -625,7 +781,7 @@ def gmres(
     total = 0
     for cycle in range(max_cycles + 1):
         rnorm, floor = _residual(
-            indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, b, x, r, w
+            indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, b, x, tol, r, w
         )
         target = max(tol, floor)
         if rnorm <= target:

@@ -11,9 +11,9 @@ Algorithm
     transposed solve (see :mod:`pymc_birl.op`). Up to :data:`DENSE_MAX_STATES` states the
     solves use a native dense LU; above, a native incomplete LU (ILUT) of an earlier
     policy's matrix preconditions GMRES, and is renewed when the extra iterations have cost
-    as much as a factorisation, or (hard operator) before a solve whose policy differs from
-    the factor's in so many states that they would (see the private module
-    ``pymc_birl.backends._numba_kernels``). A stochastic policy's ``P_pi`` is merged into
+    as much as a factorisation (see the private module ``pymc_birl.backends._numba_kernels``).
+    For the hard operator, the factor is first patched in the rows whose action changed
+    since it was built: those rows are refactored, the others kept. A stochastic policy's ``P_pi`` is merged into
     one sparse row per state before GMRES runs on it (a stochastic policy's ``P_pi x``
     would otherwise read every action's row of ``T`` on every iteration).
     Everything runs natively; the only ``numba.objmode`` blocks (controlled callbacks from
@@ -67,13 +67,12 @@ MAX_POLICY_ITER = 1000
 # the adjoint solve (the gradient needs less than the values' 1e-12).
 LOOSE_RTOL = 1e-8
 ADJOINT_RTOL = 1e-10
-# A stale sparse factor is renewed before a solve when the policy differs from the factor's
-# in more than this many states (or 10% of them) ...
+# A sparse factor of a deterministic policy is patched before a solve in the rows whose
+# action changed, and renewed instead when they are more than this many (or 10% of all).
 MAX_STALE_ROWS = 500
-# ... or in so many that the extra GMRES iterations it costs would exceed a factorisation:
-# measured on a 10^4-state gridworld (gamma 0.95, ILUT 1e-3), each doubling of the changed
-# rows costs about 1.5 more iterations per solve, and a warm call makes about 3 solves.
-STALE_ITERS_PER_DOUBLING = 4.5
+# ... together with the rows that read them through L up to this many links away (the
+# factor is then almost as good as a fresh one; see _numba_kernels.ilut_patch_rows)
+PATCH_DEPTH = 2
 # Price of one ILUT multiply-add relative to one entry of a triangular solve (measured: about
 # 30 ns against 3 ns on a 2-core x86 machine).
 FACTOR_WORK_COST = 10.0
@@ -230,6 +229,7 @@ def solver_stats() -> dict[str, dict[str, float]]:
     """Counters of the numba solver, summed over threads, per Op (for benchmarks)."""
     names = {
         "factorizations": K.M_N_FACTOR,
+        "patches": K.M_N_PATCH,
         "solves": K.M_N_SOLVES,
         "krylov_iterations": K.M_N_KRYLOV,
         "forward_calls": K.M_CALLS,
@@ -286,6 +286,36 @@ def _refactor(op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, in
     per_iteration = n_lu + mi.size + 6.0 * n_s
     price = FACTOR_WORK_COST * work + 2.0 * mi.size + 2.0 * n_lu
     meta[K.M_BUDGET] = min(max(price / per_iteration, 2.0), 1000.0)
+    ok = C.store_state(op_id, ints, floats)
+    return ints, floats, ok == 1
+
+
+@numba.njit(cache=True)
+def _patch(op_id, indptr, indices, data, n_a, actions, gamma, ints, floats, rows):
+    """Refactor the thread's ILUT factor near ``rows`` (where a deterministic policy's
+    action changed); the factor is then the current policy's, up to the rows further
+    below (so the ski-rental count of extra iterations goes on)."""
+    lp, li, lx, up, ui, ux, ud, work = K.ilut_patch_rows(
+        ints[K.I_LP],
+        ints[K.I_LI],
+        floats[K.F_LX],
+        ints[K.I_UP],
+        ints[K.I_UI],
+        floats[K.F_UX],
+        floats[K.F_UD],
+        rows,
+        PATCH_DEPTH,
+        indptr,
+        indices,
+        data,
+        n_a,
+        actions,
+        gamma,
+        floats[K.F_META][K.M_DROP],
+    )
+    ints, floats = K.with_factor(ints, floats, lp, li, up, ui, lx, ux, ud)
+    ints[K.I_F_ACTIONS][:] = actions
+    floats[K.F_META][K.M_N_PATCH] += 1.0
     ok = C.store_state(op_id, ints, floats)
     return ints, floats, ok == 1
 
@@ -357,19 +387,30 @@ def _solve(  # noqa: C901
         K.dense_lu_solve(lu, n, b, x, transpose)
         return ints, floats, OK
     renew = meta[K.M_HAS_FACTOR] == 0.0 or meta[K.M_REFACTOR] == 1.0
-    if not renew and hard and meta[K.M_F_HARD] == 1.0:
-        # GMRES needs more iterations the more rows changed (about 1.5 more per doubling):
-        # renew once they would cost more than a fresh factor
+    if not renew and hard and meta[K.M_F_HARD] == 1.0 and meta[K.M_F_GAMMA] == gamma:
+        # a deterministic policy's M differs from the factor's in the rows whose action
+        # changed: refactor just those (a few rows and one copy of the factor, against a
+        # whole factorisation), or everything once they are too many
         fa = ints[K.I_F_ACTIONS]
         changed = 0
         for i in range(actions.size):
             if fa[i] != actions[i]:
                 changed += 1
-        limit = min(
-            2.0 ** (meta[K.M_BUDGET] / STALE_ITERS_PER_DOUBLING) - 1.0,
-            max(MAX_STALE_ROWS, actions.size // 10),
-        )
-        renew = changed > limit
+        if changed > max(MAX_STALE_ROWS, actions.size // 10):
+            renew = True
+        elif changed > 0:
+            rows = np.empty(changed, dtype=np.int64)
+            c = 0
+            for i in range(actions.size):
+                if fa[i] != actions[i]:
+                    rows[c] = i
+                    c += 1
+            ints, floats, ok = _patch(
+                op_id, indptr, indices, data, n_a, actions, gamma, ints, floats, rows
+            )
+            if not ok:
+                return ints, floats, FAIL_FACTORIZATION
+            meta = floats[K.F_META]
     if renew:
         ints, floats, ok = _refactor(
             op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, ints, floats, K.ILU_DROP
