@@ -33,23 +33,28 @@ import numpy as np
 # ---------------------------------------------------------------------- state layout
 # Integer arrays of a thread's state (a UniTuple of int64[::1]).
 I_ACTIONS = 0  # (S,) last optimal actions (hard)
-I_LP = 1  # ILU factor: L row pointers (CSR, unit diagonal not stored)
-I_LI = 2  # L column indices
-I_UP = 3  # U row pointers (CSR, diagonal apart)
-I_UI = 4  # U column indices
+# The ILU factor's rows live in pools: row i of L is li/lx[ls[i]:le[i]] (unit diagonal not
+# stored), row i of U is ui/ux[us[i]:ue[i]] (diagonal apart). A patch appends its rows after
+# the used part of a pool (M_L_USED, M_U_USED) instead of copying the factor.
+I_LP = 1  # (S,) L row starts
+I_LI = 2  # L pool: column indices
+I_UP = 3  # (S,) U row starts
+I_UI = 4  # U pool: column indices
 I_F_ACTIONS = 5  # (S,) actions of the policy the factor was built for (hard)
 I_T_INDPTR = 6  # continuation matrix, CSR row pointers (S*A + 1)
 I_T_INDICES = 7  # continuation matrix, CSR column indices
-N_INTS = 8
+I_LE = 8  # (S,) L row ends
+I_UE = 9  # (S,) U row ends
+N_INTS = 10
 
 # Float arrays of a thread's state (a UniTuple of float64[::1]).
 F_V = 0  # (S,) last V
 F_Q = 1  # (S*A,) copy of the last Q returned by the forward
 F_Y = 2  # (S,) last adjoint solution (warm start of the transposed solve)
 F_META = 3  # (N_META,) scalars, see M_* below
-F_LX = 4  # L values
-F_UX = 5  # U values (off-diagonal)
-F_UD = 6  # U diagonal
+F_LX = 4  # L pool: values
+F_UX = 5  # U pool: values (off-diagonal)
+F_UD = 6  # reciprocals of U's diagonal
 F_DENSE_LU = 7  # (S*S,) in-place dense LU (dense mode)
 F_F_PROBS = 8  # (S*A,) policy probabilities the factor was built for (soft)
 F_T_DATA = 9  # continuation matrix, CSR values
@@ -78,7 +83,9 @@ M_DROP = 16  # drop tolerance of the stored ILU factor
 M_BASE_ITERS = 17  # GMRES iterations of the first solve with the stored factor (-1: none yet)
 M_DENSE_MODE = 18  # 1: dense LU solves (small S or variable dynamics), 0: ILU + GMRES
 M_N_PATCH = 19  # factors patched in the rows where a deterministic policy changed (statistics)
-N_META = 20
+M_L_USED = 20  # entries of the L pool in use (the rest is room for patched rows)
+M_U_USED = 21  # entries of the U pool in use
+N_META = 22
 
 FACTOR_DENSE = 1.0
 FACTOR_SPARSE = 2.0
@@ -376,7 +383,8 @@ def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, u
     """Eliminate row ``i`` (scattered into ``w``, its columns in ``cols[:nz]``, those left of
     the diagonal in the heap) against the rows of ``U`` above it, in increasing column order.
 
-    Row ``k`` of ``U`` is ``ui/ux[u_start[k]:u_end[k]]``. Multipliers below ``thresh`` are
+    Row ``k`` of ``U`` is ``ui/ux[u_start[k]:u_end[k]]`` and ``ud[k]`` the reciprocal of its
+    diagonal. Multipliers below ``thresh`` are
     dropped. Returns the row's new number of columns and the multiply-adds done.
     """
     work = 0
@@ -385,7 +393,7 @@ def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, u
         wk = w[k]
         if wk == 0.0:
             continue
-        wk /= ud[k]
+        wk *= ud[k]
         if abs(wk) < thresh:
             w[k] = 0.0
             continue
@@ -440,8 +448,11 @@ def ilut(mp, mi, mx, n, drop):
 
     Returns
     -------
-    lp, li, lx : CSR of the unit lower factor (diagonal not stored)
-    up, ui, ux, ud : CSR of the strictly upper factor, and the diagonal
+    lp, li, lx : CSR of the unit lower factor (diagonal not stored); ``li``/``lx`` have room
+        for patched rows past ``lp[n]``
+    up, ui, ux, ud : the same of the strictly upper factor, and the reciprocals of its
+        diagonal (multiplications in the triangular solves, not divisions on their critical
+        path)
     work : number of multiply-adds (to price a factorisation against solves)
     """
     cap = 2 * mx.size + n
@@ -486,28 +497,46 @@ def ilut(mp, mi, mx, n, drop):
         if nu + nz > ui.size:
             ui = _grow(ui, nu + nz)
             ux = _grow(ux, nu + nz)
-        ud[i], nl, nu = _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu)
+        diag, nl, nu = _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu)
+        ud[i] = 1.0 / diag
         lp[i + 1] = nl
         up[i + 1] = nu
-    return lp, li[:nl].copy(), lx[:nl].copy(), up, ui[:nu].copy(), ux[:nu].copy(), ud, work
+    room = max(nl // 4, 64)
+    li, lx = _resized(li, lx, nl, nl + room)
+    room = max(nu // 4, 64)
+    ui, ux = _resized(ui, ux, nu, nu + room)
+    return lp, li, lx, up, ui, ux, ud, work
+
+
+@numba.njit(cache=True)
+def _resized(idx, val, used, size):
+    """Copies of the first ``used`` entries of a pool, in arrays of ``size`` entries."""
+    new_i = np.empty(size, dtype=np.int64)
+    new_v = np.empty(size)
+    new_i[:used] = idx[:used]
+    new_v[:used] = val[:used]
+    return new_i, new_v
 
 
 @numba.njit(cache=True)
 def ilut_patch_rows(
-    lp, li, lx, up, ui, ux, ud, changed, depth, indptr, indices, data, n_a, actions, gamma, drop
-):
-    """The ILUT factor refactored near the rows ``changed`` (increasing), where the
+    ls, le, li, lx, us, ue, ui, ux, ud, used, changed, depth, indptr, indices, data, n_a,
+    actions, gamma, drop,
+):  # fmt: skip
+    """Refactor the ILUT factor near the rows ``changed`` (increasing), where the
     deterministic policy ``actions`` differs from the factor's.
 
     The rows refactored are the changed ones and the rows that read them through ``L``, up
     to ``depth`` links away; each is eliminated afresh against the current rows of ``U``.
     Rows further down keep their old elimination, so the result is a slightly inexact
     preconditioner, as a stale factor is. Measured on a 10^4-state gridworld (gamma 0.95,
-    random flips): 5 / 20 / 100 changed rows cost a fresh factor's 6 GMRES iterations plus
-    5 / 10 / 28 unpatched, 5 / 10 / 27 with only the changed rows refactored, and 1 / 1 / 2
-    at depth 2 (8x the changed rows refactored). The cost is that of those rows plus one
-    copy of the factor, against the whole :func:`ilut`. Returns the factor's arrays like
-    :func:`ilut`.
+    random flips; a fresh factor needs 6-7 GMRES iterations): 5 / 20 / 100 changed rows
+    cost 4 / 16 / 25 iterations more with the stale factor, 3 / 11 / 26 more with only the
+    changed rows refactored, and 1 / 1 / 1 more at depth 2 (which refactors 8x as many rows).
+
+    The factor is updated in place: refactored rows are appended to the pools (``used``
+    holds the entries in use of the L and U pools and is updated); a full pool is compacted
+    into new, larger arrays. Returns ``(li, lx, ui, ux, reallocated, work)``.
     """
     n = ud.size
     # the rows to refactor: one pass down L (lower triangular, so a row's links are decided
@@ -515,47 +544,21 @@ def ilut_patch_rows(
     dist = np.full(n, depth + 1, dtype=np.int64)
     for t in range(changed.size):
         dist[changed[t]] = 0
-    n_rows = 0
-    for j in range(n):
-        for p in range(lp[j], lp[j + 1]):
-            d = dist[li[p]] + 1
-            if d < dist[j]:
-                dist[j] = d
-        if dist[j] <= depth:
-            n_rows += 1
-    rows = np.empty(n_rows, dtype=np.int64)
-    c = 0
-    for j in range(n):
-        if dist[j] <= depth:
-            rows[c] = j
-            c += 1
-    # per-row [start, end) into the value arrays; refactored rows are appended at the end
-    l_start = lp[:-1].copy()
-    l_end = lp[1:].copy()
-    u_start = up[:-1].copy()
-    u_end = up[1:].copy()
-    extra = 0
-    for t in range(rows.size):
-        i = rows[t]
-        extra += 2 * (lp[i + 1] - lp[i] + up[i + 1] - up[i]) + 8
-    nl = li.size
-    nu = ui.size
-    li2 = np.empty(nl + extra, dtype=np.int64)
-    lx2 = np.empty(nl + extra)
-    ui2 = np.empty(nu + extra, dtype=np.int64)
-    ux2 = np.empty(nu + extra)
-    li2[:nl] = li
-    lx2[:nl] = lx
-    ui2[:nu] = ui
-    ux2[:nu] = ux
-    ud2 = ud.copy()
     w = np.zeros(n)
     mark = np.full(n, -1, dtype=np.int64)
     cols = np.empty(n, dtype=np.int64)
     heap = np.empty(n, dtype=np.int64)
+    nl = np.int64(used[0])
+    nu = np.int64(used[1])
+    reallocated = False
     work = 0
-    for t in range(rows.size):
-        i = rows[t]
+    for i in range(n):
+        for p in range(ls[i], le[i]):
+            d = dist[li[p]] + 1
+            if d < dist[i]:
+                dist[i] = d
+        if dist[i] > depth:
+            continue
         # row i of M: the identity minus gamma times the chosen action's row of T
         w[i] = 1.0
         mark[i] = i
@@ -578,49 +581,66 @@ def ilut_patch_rows(
             norm += w[cols[c]] * w[cols[c]]
         thresh = drop * np.sqrt(norm)
         nz, row_work = _ilut_eliminate(
-            i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui2, ux2, ud2, thresh
+            i, nz, hsize, w, mark, cols, heap, us, ue, ui, ux, ud, thresh
         )
         work += row_work
-        if nl + nz > li2.size:
-            li2 = _grow(li2, nl + nz)
-            lx2 = _grow(lx2, nl + nz)
-        if nu + nz > ui2.size:
-            ui2 = _grow(ui2, nu + nz)
-            ux2 = _grow(ux2, nu + nz)
-        l_start[i] = nl
-        u_start[i] = nu
-        ud2[i], nl, nu = _ilut_store(i, nz, w, cols, thresh, li2, lx2, nl, ui2, ux2, nu)
-        l_end[i] = nl
-        u_end[i] = nu
-    lp3, li3, lx3 = _compact_rows(l_start, l_end, li2, lx2)
-    up3, ui3, ux3 = _compact_rows(u_start, u_end, ui2, ux2)
-    return lp3, li3, lx3, up3, ui3, ux3, ud2, work
+        if nl + nz > li.size:
+            nl = _compact_pool(ls, le, li, lx, i)
+            li, lx = _resized(li, lx, nl, nl + max(nl // 4, 64) + nz)
+            reallocated = True
+        if nu + nz > ui.size:
+            nu = _compact_pool(us, ue, ui, ux, i)
+            ui, ux = _resized(ui, ux, nu, nu + max(nu // 4, 64) + nz)
+            reallocated = True
+        ls[i] = nl
+        us[i] = nu
+        diag, nl, nu = _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu)
+        ud[i] = 1.0 / diag
+        le[i] = nl
+        ue[i] = nu
+    used[0] = nl
+    used[1] = nu
+    return li, lx, ui, ux, reallocated, work
 
 
 @numba.njit(cache=True)
-def _compact_rows(start, end, idx, val):
-    """CSR arrays of the rows ``idx/val[start[i]:end[i]]``."""
+def _compact_pool(start, end, idx, val, skip):
+    """Move the live rows of a pool to its front (in row order; row ``skip``, about to be
+    rewritten, is dropped). Returns the entries in use."""
+    # (patched rows sit after the rows below them, so the copy goes through scratch arrays)
     n = start.size
-    ptr = np.zeros(n + 1, dtype=np.int64)
+    live = 0
     for i in range(n):
-        ptr[i + 1] = ptr[i] + end[i] - start[i]
-    out_i = np.empty(ptr[n], dtype=np.int64)
-    out_v = np.empty(ptr[n])
+        if i != skip:
+            live += end[i] - start[i]
+    tmp_i = np.empty(live, dtype=np.int64)
+    tmp_v = np.empty(live)
+    o = 0
     for i in range(n):
-        o = ptr[i]
-        for p in range(start[i], end[i]):
-            out_i[o] = idx[p]
-            out_v[o] = val[p]
+        if i == skip:
+            start[i] = o
+            end[i] = o
+            continue
+        s0 = start[i]
+        start[i] = o
+        for p in range(s0, end[i]):
+            tmp_i[o] = idx[p]
+            tmp_v[o] = val[p]
             o += 1
-    return ptr, out_i, out_v
+        end[i] = o
+    idx[:live] = tmp_i
+    val[:live] = tmp_v
+    return live
 
 
 @numba.njit(cache=True)
 def ilu_solve(ints, floats, b, out, transpose):
     """Apply the stored ILU factor's inverse: ``out = (L U)^{-1} b`` (or ``(L U)^{-T} b``)."""
-    lp = ints[I_LP]
+    ls = ints[I_LP]
+    le = ints[I_LE]
     li = ints[I_LI]
-    up = ints[I_UP]
+    us = ints[I_UP]
+    ue = ints[I_UE]
     ui = ints[I_UI]
     lx = floats[F_LX]
     ux = floats[F_UX]
@@ -629,27 +649,27 @@ def ilu_solve(ints, floats, b, out, transpose):
     if not transpose:
         for i in range(n):  # L y = b
             acc = b[i]
-            for p in range(lp[i], lp[i + 1]):
+            for p in range(ls[i], le[i]):
                 acc -= lx[p] * out[li[p]]
             out[i] = acc
         for i in range(n - 1, -1, -1):  # U x = y
             acc = out[i]
-            for p in range(up[i], up[i + 1]):
+            for p in range(us[i], ue[i]):
                 acc -= ux[p] * out[ui[p]]
-            out[i] = acc / ud[i]
+            out[i] = acc * ud[i]
     else:
         for i in range(n):
             out[i] = b[i]
         for i in range(n):  # U^T z = b (scatter along the rows of U)
-            zi = out[i] / ud[i]
+            zi = out[i] * ud[i]
             out[i] = zi
             if zi != 0.0:
-                for p in range(up[i], up[i + 1]):
+                for p in range(us[i], ue[i]):
                     out[ui[p]] -= ux[p] * zi
         for i in range(n - 1, -1, -1):  # L^T x = z
             xi = out[i]
             if xi != 0.0:
-                for p in range(lp[i], lp[i + 1]):
+                for p in range(ls[i], le[i]):
                     out[li[p]] -= lx[p] * xi
 
 
@@ -664,17 +684,19 @@ def apply_factor(ints, floats, b, out, transpose):
 
 
 @numba.njit(cache=True)
-def with_factor(ints, floats, lp, li, up, ui, lx, ux, ud):
+def with_factor(ints, floats, ls, le, li, us, ue, ui, lx, ux, ud):
     """The state tuples with the sparse factor's arrays replaced."""
     new_ints = (
         ints[I_ACTIONS],
-        lp,
+        ls,
         li,
-        up,
+        us,
         ui,
         ints[I_F_ACTIONS],
         ints[I_T_INDPTR],
         ints[I_T_INDICES],
+        le,
+        ue,
     )
     new_floats = (
         floats[F_V],

@@ -65,7 +65,7 @@ DENSE_MAX_STATES = 100
 MAX_POLICY_ITER = 1000
 # Relative accuracy of the first (intermediate) policy evaluation of a warm call, and of
 # the adjoint solve (the gradient needs less than the values' 1e-12).
-LOOSE_RTOL = 1e-8
+LOOSE_RTOL = 1e-4
 ADJOINT_RTOL = 1e-10
 # A sparse factor of a deterministic policy is patched before a solve in the rows whose
 # action changed, and renewed instead when they are more than this many (or 10% of all).
@@ -265,7 +265,10 @@ def _refactor(op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, in
     n_s = floats[K.F_V].size
     mp, mi, mx = K.policy_matrix_csr(indptr, indices, data, n_a, hard, actions, probs, gamma, n_s)
     lp, li, lx, up, ui, ux, ud, work = K.ilut(mp, mi, mx, n_s, drop)
-    ints, floats = K.with_factor(ints, floats, lp, li, up, ui, lx, ux, ud)
+    ints, floats = K.with_factor(
+        ints, floats, lp[:-1].copy(), lp[1:].copy(), li, up[:-1].copy(), up[1:].copy(), ui,
+        lx, ux, ud,
+    )  # fmt: skip
     if hard:
         ints[K.I_F_ACTIONS][:] = actions
     else:
@@ -276,6 +279,8 @@ def _refactor(op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, in
     meta[K.M_F_GAMMA] = gamma
     meta[K.M_F_HARD] = 1.0 if hard else 0.0
     meta[K.M_DROP] = drop
+    meta[K.M_L_USED] = lp[n_s]
+    meta[K.M_U_USED] = up[n_s]
     meta[K.M_EXCESS] = 0.0
     meta[K.M_REFACTOR] = 0.0
     meta[K.M_BASE_ITERS] = -1.0
@@ -293,16 +298,21 @@ def _refactor(op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, in
 @numba.njit(cache=True)
 def _patch(op_id, indptr, indices, data, n_a, actions, gamma, ints, floats, rows):
     """Refactor the thread's ILUT factor near ``rows`` (where a deterministic policy's
-    action changed); the factor is then the current policy's, up to the rows further
-    below (so the ski-rental count of extra iterations goes on)."""
-    lp, li, lx, up, ui, ux, ud, work = K.ilut_patch_rows(
+    action changed), in place; the factor is then the current policy's, up to the rows
+    further below (so the ski-rental count of extra iterations goes on)."""
+    meta = floats[K.F_META]
+    used = np.array([meta[K.M_L_USED], meta[K.M_U_USED]], dtype=np.int64)
+    li, lx, ui, ux, reallocated, _work = K.ilut_patch_rows(
         ints[K.I_LP],
+        ints[K.I_LE],
         ints[K.I_LI],
         floats[K.F_LX],
         ints[K.I_UP],
+        ints[K.I_UE],
         ints[K.I_UI],
         floats[K.F_UX],
         floats[K.F_UD],
+        used,
         rows,
         PATCH_DEPTH,
         indptr,
@@ -311,11 +321,18 @@ def _patch(op_id, indptr, indices, data, n_a, actions, gamma, ints, floats, rows
         n_a,
         actions,
         gamma,
-        floats[K.F_META][K.M_DROP],
+        meta[K.M_DROP],
     )
-    ints, floats = K.with_factor(ints, floats, lp, li, up, ui, lx, ux, ud)
+    meta[K.M_L_USED] = used[0]
+    meta[K.M_U_USED] = used[1]
+    meta[K.M_N_PATCH] += 1.0
     ints[K.I_F_ACTIONS][:] = actions
-    floats[K.F_META][K.M_N_PATCH] += 1.0
+    if not reallocated:
+        return ints, floats, True
+    ints, floats = K.with_factor(
+        ints, floats, ints[K.I_LP], ints[K.I_LE], li, ints[K.I_UP], ints[K.I_UE], ui, lx, ux,
+        floats[K.F_UD],
+    )  # fmt: skip
     ok = C.store_state(op_id, ints, floats)
     return ints, floats, ok == 1
 
