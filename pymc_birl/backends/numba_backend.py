@@ -12,10 +12,11 @@ Algorithm
     solves use a native dense LU; above, a native incomplete LU (ILUT) of an earlier
     policy's matrix preconditions GMRES, and is renewed when the extra iterations have cost
     as much as a factorisation (see the private module ``pymc_birl.backends._numba_kernels``).
-    For the hard operator, the factor is first patched in the rows whose action changed
-    since it was built: those rows are refactored, the others kept. A stochastic policy's ``P_pi`` is merged into
-    one sparse row per state before GMRES runs on it (a stochastic policy's ``P_pi x``
-    would otherwise read every action's row of ``T`` on every iteration).
+    For the hard operator, the factor is first patched where the policy's actions changed
+    since it was built: those rows and the rows that read them through ``L`` (two links
+    deep) are refactored in place, the others kept. A stochastic policy's ``P_pi`` is
+    merged into one sparse row per state before GMRES runs on it (a stochastic policy's
+    ``P_pi x`` would otherwise read every action's row of ``T`` on every iteration).
     Everything runs natively; the only ``numba.objmode`` blocks (controlled callbacks from
     native code, not pytensor's object-mode fallback) fetch and store the thread's state.
 
@@ -64,7 +65,9 @@ _log = logging.getLogger("pymc_birl")
 DENSE_MAX_STATES = 100
 MAX_POLICY_ITER = 1000
 # Relative accuracy of the first (intermediate) policy evaluation of a warm call, and of
-# the adjoint solve (the gradient needs less than the values' 1e-12).
+# the adjoint solve (the gradient needs less than the values' 1e-12). Measured per warm
+# call at 10^4 states (gamma 0.95, 1e-3 moves): 14.4 GMRES iterations with 1e-8, 12.5
+# with 1e-4; 1e-2 is too loose (a policy-iteration step more: 4.45 solves against 3.45).
 LOOSE_RTOL = 1e-4
 ADJOINT_RTOL = 1e-10
 # A sparse factor of a deterministic policy is patched before a solve in the rows whose

@@ -10,11 +10,11 @@ from pymc_birl import envs, q_star
 from pymc_birl import planning as P
 
 
-def test_warm_hard_calls_renew_a_stale_factor(rng):
+def test_warm_hard_calls_patch_the_factor_where_actions_flipped(rng):
     """A NUTS-like random walk of state rewards flips a few dozen actions per step. The old
-    policy's ILU factor would then cost many more GMRES iterations than a new one (measured:
-    3 -> 11 iterations for 70 flipped rows at 10^4 states), so the solver renews it; each
-    answer is still the exact Q*."""
+    policy's ILU factor would then cost many more GMRES iterations than a new one, and a
+    new one costs a whole factorisation; the solver refactors only the rows near the flips
+    instead. Each answer is still the exact Q*."""
     pytest.importorskip("numba")
     from pymc_birl.backends import numba_backend
 
@@ -45,8 +45,11 @@ def test_warm_hard_calls_renew_a_stale_factor(rng):
     per_solve = (after["krylov_iterations"] - before["krylov_iterations"]) / (
         after["solves"] - before["solves"]
     )
-    # measured: 3.6 per solve; 5.3 with the old rule (renew only past 500 changed rows)
+    # measured: 3.6 per solve (patched or renewed factors); 5.3 when the factor was renewed
+    # only past 500 changed rows
     assert per_solve < 4.5
+    assert after["patches"] - before["patches"] >= n_calls  # a patch or more per call
+    assert after["factorizations"] - before["factorizations"] <= 1
 
 
 def test_merged_policy_rows_match_the_policy_average_of_transitions(rng):
@@ -91,3 +94,128 @@ def test_soft_values_and_policy_match_logsumexp_and_softmax(rng):
     qs = q.reshape(n_s, n_a)
     np.testing.assert_allclose(v, logsumexp(beta * qs, axis=1) / beta, rtol=1e-14)
     np.testing.assert_allclose(p.reshape(n_s, n_a), softmax(beta * qs, axis=1), rtol=1e-13)
+
+
+def _gridworld_csr(side, discount):
+    import scipy.sparse as sp
+
+    mdp = envs.gridworld(side, side, slip=0.1, discount=discount, sparse=True)
+    t = sp.csr_matrix(mdp.continuation_matrix)
+    t.sort_indices()
+    return mdp, t.indptr.astype(np.int64), t.indices.astype(np.int64), t.data.astype(float)
+
+
+def _pools(factor):
+    """A fresh ILUT factor in the solver's pool layout: (starts, ends, pool) per triangle."""
+    lp, li, lx, up, ui, ux, ud, _ = factor
+    return [lp[:-1].copy(), lp[1:].copy(), li, lx, up[:-1].copy(), up[1:].copy(), ui, ux, ud]
+
+
+def _triangles(ls, le, li, lx, us, ue, ui, ux, ud):
+    import scipy.sparse as sp
+
+    def rows(start, end, idx, val):
+        n = start.size
+        ptr = np.concatenate([[0], np.cumsum(end - start)])
+        spans = list(zip(start, end, strict=True))
+        cols = np.concatenate([idx[a:b] for a, b in spans])
+        vals = np.concatenate([val[a:b] for a, b in spans])
+        return sp.csr_matrix((vals, cols, ptr), shape=(n, n)).toarray()
+
+    return rows(ls, le, li, lx), rows(us, ue, ui, ux), ud
+
+
+def test_patching_every_row_reproduces_a_fresh_factor(rng):
+    """Refactoring every row of an old policy's factor, in place, is the new policy's ILUT
+    factor entry for entry (the pools grow and are compacted on the way: the old factor
+    leaves little room)."""
+    pytest.importorskip("numba")
+    from pymc_birl.backends import _numba_kernels as K
+
+    mdp, ip, ix, dx = _gridworld_csr(12, 0.95)
+    n, n_a, gamma = mdp.n_states, mdp.n_actions, 0.95
+    old = rng.integers(n_a, size=n)
+    new = rng.integers(n_a, size=n)
+    none = np.zeros(0)
+
+    def fresh(actions):
+        m = K.policy_matrix_csr(ip, ix, dx, n_a, True, actions, none, gamma, n)
+        return K.ilut(*m, n, K.ILU_DROP)
+
+    f_old, f_new = fresh(old), fresh(new)
+    state = _pools(f_old)
+    used = np.array([f_old[0][-1], f_old[3][-1]], dtype=np.int64)
+    li, lx, ui, ux, reallocated, _ = K.ilut_patch_rows(
+        *state, used, np.arange(n), 0, ip, ix, dx, n_a, new, gamma, K.ILU_DROP
+    )
+    assert reallocated
+    ls, le, _, _, us, ue, _, _, ud = state
+    got = _triangles(ls, le, li, lx, us, ue, ui, ux, ud)
+    want = _triangles(*_pools(f_new))
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-15)
+    # the pools' used parts hold every live row (and the dead rows since the last compaction)
+    assert np.sum(le - ls) <= used[0] <= li.size and np.sum(ue - us) <= used[1] <= ui.size
+    assert le.max() <= used[0] and ue.max() <= used[1]
+
+
+@pytest.mark.parametrize("n_flips", [5, 40])
+def test_a_patched_factor_preconditions_almost_like_a_fresh_one(rng, n_flips):
+    """After random action flips, GMRES with the factor patched near the flipped rows needs
+    at most one iteration more than with a fresh factor, and fewer than with the stale one
+    (measured at 900 states: 5 flips 6 / 6 / 9 iterations fresh / patched / stale; 40 flips
+    6 / 7 / 26)."""
+    pytest.importorskip("numba")
+    from pymc_birl.backends import _numba_kernels as K
+    from pymc_birl.backends import numba_backend as NB
+
+    gamma = 0.95
+    mdp, ip, ix, dx = _gridworld_csr(30, gamma)
+    n, n_a = mdp.n_states, mdp.n_actions
+    reward = rng.normal(scale=0.3, size=(n, n_a))
+    old = np.argmax(P.policy_iteration(mdp, reward), axis=1).astype(np.int64)
+    new = old.copy()
+    flipped = np.sort(rng.choice(n, size=n_flips, replace=False))
+    new[flipped] = (new[flipped] + rng.integers(1, n_a, size=n_flips)) % n_a
+    b = reward[np.arange(n), new].copy()
+    none = np.zeros(0)
+
+    def iterations(state):
+        ls, le, li, lx, us, ue, ui, ux, ud = state
+        ints, floats = NB._new_state(NB._Spec("test", n, n_a, False, ip, ix, dx, np.ones(n)))
+        ints[K.I_LP], ints[K.I_LE], ints[K.I_LI], ints[K.I_UP], ints[K.I_UE], ints[K.I_UI] = (
+            ls, le, li, us, ue, ui
+        )  # fmt: skip
+        floats[K.F_LX], floats[K.F_UX], floats[K.F_UD] = lx, ux, ud
+        floats[K.F_META][K.M_FACTOR_KIND] = K.FACTOR_SPARSE
+        x = np.zeros(n)
+        tol = K.SOLVE_RTOL * (1.0 - gamma) * max(1.0, np.abs(b).max())
+        its, ok = K.gmres(
+            ip, ix, dx, n_a, True, new, none, gamma, False, tuple(ints), tuple(floats), b, x,
+            tol, K.GMRES_CYCLES,
+        )  # fmt: skip
+        assert ok
+        v = np.linalg.solve(
+            np.eye(n)
+            - gamma * mdp.continuation_matrix.toarray().reshape(n, n_a, n)[np.arange(n), new],
+            b,
+        )
+        np.testing.assert_allclose(x, v, rtol=0, atol=1e-9)
+        return its
+
+    def fresh(actions):
+        m = K.policy_matrix_csr(ip, ix, dx, n_a, True, actions, none, gamma, n)
+        return K.ilut(*m, n, K.ILU_DROP)
+
+    f_old = fresh(old)
+    stale = iterations(_pools(f_old))
+    patched_state = _pools(f_old)
+    used = np.array([f_old[0][-1], f_old[3][-1]], dtype=np.int64)
+    li, lx, ui, ux, _, _ = K.ilut_patch_rows(
+        *patched_state, used, flipped, NB.PATCH_DEPTH, ip, ix, dx, n_a, new, gamma, K.ILU_DROP
+    )
+    patched_state[2], patched_state[3], patched_state[6], patched_state[7] = li, lx, ui, ux
+    patched = iterations(patched_state)
+    new_factor = iterations(_pools(fresh(new)))
+    assert patched <= new_factor + 1
+    assert patched < stale
