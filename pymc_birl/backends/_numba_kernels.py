@@ -22,9 +22,10 @@ Linear algebra
       cost as much as a factorisation (ski-rental amortisation), or when GMRES needs more
       than one restart cycle. For a deterministic policy it is first patched: the rows
       whose action changed, and those that read them through ``L``, are refactored in
-      place (:func:`ilut_patch_rows`), which costs a few hundred rows instead of all. Solves stop at a sup-norm residual of ``1e-12 (1 - gamma)``
-      relative to the solution's scale (or at the rounding floor), so values are exact to
-      about ``1e-12`` relative.
+      place (:func:`ilut_patch_rows`), which costs a few hundred rows instead of all.
+      Solves stop at a sup-norm residual of ``1e-12 (1 - gamma)`` relative to the
+      solution's scale (or at the rounding floor), so values are exact to about ``1e-12``
+      relative.
 """
 
 from __future__ import annotations

@@ -290,7 +290,7 @@ def _refactor(op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, in
     meta[K.M_N_FACTOR] += 1.0
     # a factorisation's price in GMRES iterations, from operation counts (calibrated in
     # benchmarks/bench_backends.py: an ILUT update costs about FACTOR_WORK_COST applies)
-    n_lu = li.size + ui.size + n_s
+    n_lu = lp[n_s] + up[n_s] + n_s  # entries of the factor (its pools have room beyond)
     per_iteration = n_lu + mi.size + 6.0 * n_s
     price = FACTOR_WORK_COST * work + 2.0 * mi.size + 2.0 * n_lu
     meta[K.M_BUDGET] = min(max(price / per_iteration, 2.0), 1000.0)
