@@ -14,8 +14,19 @@ from numba import types
 
 from pymc_birl.backends import _numba_kernels as K
 
-INT_TUPLE = types.UniTuple(types.int64[::1], K.N_INTS)
-FLOAT_TUPLE = types.UniTuple(types.float64[::1], K.N_FLOATS)
+# The state layout these callbacks are compiled for, spelled out: numba's disk cache of a
+# function is keyed by its own file only, so a cached callback would keep an old tuple size
+# (and every solver compiled against it would fail to type) unless a layout change edits
+# this file too. The check makes sure it does.
+N_INTS = 10
+N_FLOATS = 12
+if (N_INTS, N_FLOATS) != (K.N_INTS, K.N_FLOATS):
+    raise ImportError(
+        "pymc_birl.backends._numba_callbacks: update N_INTS/N_FLOATS to the state layout of "
+        f"_numba_kernels ({K.N_INTS}, {K.N_FLOATS})"
+    )
+INT_TUPLE = types.UniTuple(types.int64[::1], N_INTS)
+FLOAT_TUPLE = types.UniTuple(types.float64[::1], N_FLOATS)
 
 
 def _py_fetch(op_id):
