@@ -70,8 +70,9 @@ MAX_POLICY_ITER = 1000
 # with 1e-4; 1e-2 is too loose (a policy-iteration step more: 4.45 solves against 3.45).
 LOOSE_RTOL = 1e-4
 ADJOINT_RTOL = 1e-10
-# A sparse factor of a deterministic policy is patched before a solve in the rows whose
-# action changed, and renewed instead when they are more than this many (or 10% of all).
+# A sparse factor of a deterministic policy is patched before a solve where the actions
+# changed, and renewed instead when more changed than this many (or than 10% of the
+# states, if that is more).
 MAX_STALE_ROWS = 500
 # ... together with the rows that read them through L up to this many links away (the
 # factor is then almost as good as a fresh one; see _numba_kernels.ilut_patch_rows)
@@ -409,8 +410,9 @@ def _solve(  # noqa: C901
     renew = meta[K.M_HAS_FACTOR] == 0.0 or meta[K.M_REFACTOR] == 1.0
     if not renew and hard and meta[K.M_F_HARD] == 1.0 and meta[K.M_F_GAMMA] == gamma:
         # a deterministic policy's M differs from the factor's in the rows whose action
-        # changed: refactor just those (a few rows and one copy of the factor, against a
-        # whole factorisation), or everything once they are too many
+        # changed: refactor the factor near those, in place (a few hundred rows against a
+        # whole factorisation), or all of it once they are too many. (A factor of another
+        # discount is left to the ski rental below.)
         fa = ints[K.I_F_ACTIONS]
         changed = 0
         for i in range(actions.size):
