@@ -382,6 +382,21 @@ def _grow(a, need):
 
 
 @numba.njit(cache=True, inline="always")
+def _scatter_add(i, j, x, w, mark, cols, nz, heap, hsize):
+    """``w[j] += x`` in row ``i``'s scattered work row: a new column is zeroed, listed in
+    ``cols`` and, left of the diagonal, pushed on the heap. Returns ``(nz, hsize)``."""
+    if mark[j] != i:
+        mark[j] = i
+        w[j] = 0.0
+        cols[nz] = j
+        nz += 1
+        if j < i:
+            hsize = _heap_push(heap, hsize, j)
+    w[j] += x
+    return nz, hsize
+
+
+@numba.njit(cache=True, inline="always")
 def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, ud, thresh):
     """Eliminate row ``i`` (scattered into ``w``, its columns in ``cols[:nz]``, those left of
     the diagonal in the heap) against the rows of ``U`` above it, in increasing column order.
@@ -402,15 +417,7 @@ def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, u
             continue
         w[k] = wk
         for p in range(u_start[k], u_end[k]):
-            j = ui[p]
-            if mark[j] != i:
-                mark[j] = i
-                w[j] = 0.0
-                cols[nz] = j
-                nz += 1
-                if j < i:
-                    hsize = _heap_push(heap, hsize, j)
-            w[j] -= wk * ux[p]
+            nz, hsize = _scatter_add(i, ui[p], -wk * ux[p], w, mark, cols, nz, heap, hsize)
         work += u_end[k] - u_start[k]
     return nz, work
 
@@ -570,15 +577,9 @@ def ilut_patch_rows(
         hsize = 0
         row = i * n_a + actions[i]
         for k in range(indptr[row], indptr[row + 1]):
-            j = indices[k]
-            if mark[j] != i:
-                mark[j] = i
-                w[j] = 0.0
-                cols[nz] = j
-                nz += 1
-                if j < i:
-                    hsize = _heap_push(heap, hsize, j)
-            w[j] -= gamma * data[k]
+            nz, hsize = _scatter_add(
+                i, indices[k], -gamma * data[k], w, mark, cols, nz, heap, hsize
+            )
         norm = 0.0
         for c in range(nz):
             norm += w[cols[c]] * w[cols[c]]
