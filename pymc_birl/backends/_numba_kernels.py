@@ -546,7 +546,7 @@ def ilut_patch_rows(
 
     The factor is updated in place: refactored rows are appended to the pools (``used``
     holds the entries in use of the L and U pools and is updated); a full pool is compacted
-    into new, larger arrays. Returns ``(li, lx, ui, ux, reallocated, work)``.
+    into new, larger arrays. Returns ``(li, lx, ui, ux, reallocated)``.
     """
     n = ud.size
     # the rows to refactor: one pass down L (lower triangular, so a row's links are decided
@@ -561,7 +561,6 @@ def ilut_patch_rows(
     nl = np.int64(used[0])
     nu = np.int64(used[1])
     reallocated = False
-    work = 0
     for i in range(n):
         for p in range(ls[i], le[i]):
             d = dist[li[p]] + 1
@@ -584,10 +583,7 @@ def ilut_patch_rows(
         for c in range(nz):
             norm += w[cols[c]] * w[cols[c]]
         thresh = drop * np.sqrt(norm)
-        nz, row_work = _ilut_eliminate(
-            i, nz, hsize, w, mark, cols, heap, us, ue, ui, ux, ud, thresh
-        )
-        work += row_work
+        nz, _ = _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, us, ue, ui, ux, ud, thresh)
         if nl + nz > li.size:
             nl = _compact_pool(ls, le, li, lx, i)
             li, lx = _resized(li, lx, nl, nl + max(nl // 4, 64) + nz)
@@ -604,7 +600,7 @@ def ilut_patch_rows(
         ue[i] = nu
     used[0] = nl
     used[1] = nu
-    return li, lx, ui, ux, reallocated, work
+    return li, lx, ui, ux, reallocated
 
 
 @numba.njit(cache=True)

@@ -306,7 +306,7 @@ def _patch(op_id, indptr, indices, data, n_a, actions, gamma, ints, floats, rows
     further below (so the ski-rental count of extra iterations goes on)."""
     meta = floats[K.F_META]
     used = np.array([meta[K.M_L_USED], meta[K.M_U_USED]], dtype=np.int64)
-    li, lx, ui, ux, reallocated, _work = K.ilut_patch_rows(
+    li, lx, ui, ux, reallocated = K.ilut_patch_rows(
         ints[K.I_LP],
         ints[K.I_LE],
         ints[K.I_LI],

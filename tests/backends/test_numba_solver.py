@@ -145,7 +145,7 @@ def test_patching_every_row_reproduces_a_fresh_factor(rng):
     f_old, f_new = fresh(old), fresh(new)
     state = _pools(f_old)
     used = np.array([f_old[0][-1], f_old[3][-1]], dtype=np.int64)
-    li, lx, ui, ux, reallocated, _ = K.ilut_patch_rows(
+    li, lx, ui, ux, reallocated = K.ilut_patch_rows(
         *state, used, np.arange(n), 0, ip, ix, dx, n_a, new, gamma, K.ILU_DROP
     )
     assert reallocated
@@ -211,7 +211,7 @@ def test_a_patched_factor_preconditions_almost_like_a_fresh_one(rng, n_flips):
     stale = iterations(_pools(f_old))
     patched_state = _pools(f_old)
     used = np.array([f_old[0][-1], f_old[3][-1]], dtype=np.int64)
-    li, lx, ui, ux, _, _ = K.ilut_patch_rows(
+    li, lx, ui, ux, _ = K.ilut_patch_rows(
         *patched_state, used, flipped, NB.PATCH_DEPTH, ip, ix, dx, n_a, new, gamma, K.ILU_DROP
     )
     patched_state[2], patched_state[3], patched_state[6], patched_state[7] = li, lx, ui, ux
