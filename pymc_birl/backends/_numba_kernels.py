@@ -381,7 +381,7 @@ def _grow(a, need):
     return out
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _scatter_add(i, j, x, w, mark, cols, nz, heap, hsize):
     """``w[j] += x`` in row ``i``'s scattered work row: a new column is zeroed, listed in
     ``cols`` and, left of the diagonal, pushed on the heap. Returns ``(nz, hsize)``."""
@@ -396,7 +396,7 @@ def _scatter_add(i, j, x, w, mark, cols, nz, heap, hsize):
     return nz, hsize
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, ud, thresh):
     """Eliminate row ``i`` (scattered into ``w``, its columns in ``cols[:nz]``, those left of
     the diagonal in the heap) against the rows of ``U`` above it, in increasing column order.
@@ -422,7 +422,7 @@ def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, u
     return nz, work
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu):
     """Gather the eliminated row ``i`` into ``L`` (from ``nl``) and ``U`` (from ``nu``),
     dropping entries below ``thresh`` (never the diagonal); clears ``w``.
