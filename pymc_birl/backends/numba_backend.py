@@ -77,10 +77,13 @@ MAX_STALE_ROWS = 500
 # ... together with the rows that read them through L up to this many links away (the
 # factor is then almost as good as a fresh one; see _numba_kernels.ilut_patch_rows)
 PATCH_DEPTH = 2
-# Price of one ILUT multiply-add relative to one entry of a triangular solve (measured: about
-# 30 ns against 3 ns on a 2-core x86 machine).
-FACTOR_WORK_COST = 10.0
+# Price of an ILUT factorisation in entries of a triangular solve: per multiply-add and per
+# row (measured on gridworlds of 400 to 10^4 states, 2-core x86: 24 ns per multiply-add and
+# 0.4 us per row against 7.5 ns per entry of a solve).
+FACTOR_WORK_COST = 3.2
+FACTOR_ROW_COST = 53.0
 MAX_NEWTON_ITER = 200
+NEWTON_FORCING_MAX = 0.1  # the loosest relative accuracy of a Newton step's solve
 # Keep at most this many per-thread states per Op (threads come and go; an evicted state
 # only costs a cold start).
 MAX_THREAD_STATES = 64
@@ -289,11 +292,11 @@ def _refactor(op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, in
     meta[K.M_REFACTOR] = 0.0
     meta[K.M_BASE_ITERS] = -1.0
     meta[K.M_N_FACTOR] += 1.0
-    # a factorisation's price in GMRES iterations, from operation counts (calibrated in
-    # benchmarks/bench_backends.py: an ILUT update costs about FACTOR_WORK_COST applies)
+    # a factorisation's price in GMRES iterations, from operation counts (an iteration
+    # applies the factor, M and a few vector operations)
     n_lu = lp[n_s] + up[n_s] + n_s  # entries of the factor (its pools have room beyond)
     per_iteration = n_lu + mi.size + 6.0 * n_s
-    price = FACTOR_WORK_COST * work + 2.0 * mi.size + 2.0 * n_lu
+    price = FACTOR_WORK_COST * work + FACTOR_ROW_COST * n_s + 2.0 * mi.size + 2.0 * n_lu
     meta[K.M_BUDGET] = min(max(price / per_iteration, 2.0), 1000.0)
     ok = C.store_state(op_id, ints, floats)
     return ints, floats, ok == 1
@@ -630,8 +633,12 @@ def _forward_soft(
         if it == MAX_NEWTON_ITER:
             return FAIL_NEWTON
         it += 1
-        # inexact Newton: the inner accuracy tightens with the outer residual
-        tol = (1.0 - gamma) * max(1e-2 * K.SOLVE_RTOL * scale, 1e-2 * min(1.0, residual) * fnorm)
+        # inexact Newton: the inner accuracy tightens with the outer residual, as
+        # sqrt(residual) (Eisenstat & Walker's order): per warm call at 400 states this
+        # took 15.5 GMRES iterations and 0.68 factorisations, against 24.3 and 1.0 with
+        # 1e-2 * residual, for 4.4 Newton steps instead of 4.2
+        forcing = min(NEWTON_FORCING_MAX, np.sqrt(residual))
+        tol = (1.0 - gamma) * max(1e-2 * K.SOLVE_RTOL * scale, forcing * fnorm)
         delta[:] = 0.0
         ints, floats, status = _solve(
             op_id,
