@@ -501,7 +501,10 @@ def _solve(  # noqa: C901
     return ints, floats, OK
 
 
-@numba.njit(cache=True)
+# The drivers below are inlined into the solver's cfunc at numba's IR level (measured: a warm
+# 10^4-state hard call 15% faster than with calls); the kernels' inner-loop helpers are not
+# (see _numba_kernels).
+@numba.njit(cache=True, inline="always")
 def _improve(q, actions, n_s, n_a):
     """Greedy policy improvement in place; returns whether an action changed.
 
@@ -524,7 +527,7 @@ def _improve(q, actions, n_s, n_a):
     return changed
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q):
     """Policy iteration into ``q`` (flat); updates the thread's warm start."""
     meta = floats[K.F_META]
@@ -596,7 +599,7 @@ def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, 
     return OK
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _forward_soft(
     op_id, r, gamma, beta, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q
 ):
@@ -671,7 +674,7 @@ def _forward_soft(
     return OK
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _adjoint(
     op_id,
     q,
@@ -778,7 +781,7 @@ def _adjoint(
     return OK, v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _dense_to_csr(t, keep, n_s, n_a):
     """CSR (rows ``s * A + a``) of dense ``(S, A, S)`` transitions, terminal rows zeroed."""
     nnz = 0
@@ -815,7 +818,7 @@ def _as_voidptr(typingctx, addr):
     return types.voidptr(addr), codegen
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _solver(op_id, mode, flags, n_s, n_a, p_r, p_q, p_g, p_t, p_lam, p_gt, p_sc, gamma, beta):
     hard = (flags & FLAG_HARD) != 0
     dynamic = (flags & FLAG_DYNAMIC) != 0
