@@ -637,9 +637,9 @@ def _forward_soft(
             return FAIL_NEWTON
         it += 1
         # inexact Newton: the inner accuracy tightens with the outer residual, as
-        # sqrt(residual) (Eisenstat & Walker's order): per warm call at 400 states this
-        # took 15.5 GMRES iterations and 0.68 factorisations, against 24.3 and 1.0 with
-        # 1e-2 * residual, for 4.4 Newton steps instead of 4.2
+        # sqrt(residual) (a forcing term of order 1.5, Eisenstat & Walker 1996): per warm
+        # call at 400 states (gamma 0.9, 3e-2 moves) 22.7 GMRES iterations against 28.5
+        # with 1e-2 * residual, for about 4.3 Newton steps instead of 4.2
         forcing = min(NEWTON_FORCING_MAX, np.sqrt(residual))
         tol = (1.0 - gamma) * max(1e-2 * K.SOLVE_RTOL * scale, forcing * fnorm)
         delta[:] = 0.0
