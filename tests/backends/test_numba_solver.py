@@ -219,3 +219,30 @@ def test_a_patched_factor_preconditions_almost_like_a_fresh_one(rng, n_flips):
     new_factor = iterations(_pools(fresh(new)))
     assert patched <= new_factor + 1
     assert patched < stale
+
+
+def test_warm_soft_calls_stay_exact_with_loose_newton_steps(rng):
+    """Newton's inner solves are only as accurate as sqrt(residual), on a stale factor:
+    along a NUTS-sized random walk every soft Q is still the fixed point of the soft
+    Bellman equation, and the gradient matches central differences of the same function."""
+    pytest.importorskip("numba")
+    from pymc_birl.backends import numba_backend
+
+    mdp = envs.gridworld(15, 15, slip=0.1, discount=0.9)  # 225 states: ILU + GMRES
+    assert mdp.n_states > numba_backend.DENSE_MAX_STATES
+    beta = 5.0
+    r = pt.vector("r")
+    q = q_star(r, mdp, bellman="soft", beta=beta)
+    w = rng.normal(size=(mdp.n_states, mdp.n_actions))
+    f = pytensor.function([r], [q, pt.grad((q * w).sum(), r)], mode="NUMBA")
+    x = rng.normal(scale=0.3, size=mdp.n_states)
+    numba_backend.clear_cache()
+    f(x)
+    for _ in range(8):
+        x = x + rng.normal(scale=3e-2, size=x.size)
+        got_q, got_g = f(x)
+        assert P.bellman_residual(mdp, x, got_q, bellman="soft", beta=beta) < 1e-10
+    d = rng.normal(size=x.size)
+    h = 1e-5
+    fd = ((f(x + h * d)[0] - f(x - h * d)[0]) * w).sum() / (2 * h)
+    assert abs(got_g @ d - fd) < 1e-6 * max(1.0, abs(fd))
