@@ -4,9 +4,9 @@ Everything here is ``@njit(cache=True)`` and takes plain arrays: no closures ove
 would freeze them into read-only constants) and no global state. Helpers called in inner
 loops are plain ``njit`` functions, which LLVM inlines: numba's own ``inline="always"`` (IR
 inlining) made ILUT's elimination loop five times slower (measured: 1.40 against 0.29 ms
-for a 400-state soft factor). The per-thread warm starts
-and factorisations live in Python-owned arrays that :mod:`pymc_birl.backends.numba_backend`
-hands to these kernels (see :data:`INTS` and :data:`FLOATS` for the layout).
+for a 400-state soft factor). The per-thread warm starts and factorisations live in
+Python-owned arrays that :mod:`pymc_birl.backends.numba_backend` hands to these kernels
+(see :data:`INTS` and :data:`FLOATS` for the layout).
 
 Linear algebra
     Every exact policy evaluation solves ``M x = b`` with ``M = I - gamma P_pi`` (and the

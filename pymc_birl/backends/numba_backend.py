@@ -61,7 +61,9 @@ _log = logging.getLogger("pymc_birl")
 # Up to this many states the numba solver factorises I - gamma P_pi densely (native LU,
 # S^3 / 3 flops, refactored whenever the policy changes); above, ILUT + GMRES. Measured
 # crossover on gridworlds (2 cores): about 130 states for the hard operator, 80 for the soft
-# one. Read when an Op is first compiled in a process.
+# one, before ILUT got five times faster (since then a warm soft call at 100 states took
+# about 0.83 ms sparse against 1.08 ms dense: the soft crossover is lower, not yet re-set).
+# Read when an Op is first compiled in a process.
 DENSE_MAX_STATES = 100
 MAX_POLICY_ITER = 1000
 # Relative accuracy of the first (intermediate) policy evaluation of a warm call, and of
