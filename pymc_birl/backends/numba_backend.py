@@ -8,10 +8,11 @@ Algorithm
     Hard operator: Howard's policy iteration warm-started from the previous call's policy;
     soft operator: Newton's method warm-started from the previous call's values. Every step
     is one exact policy evaluation ``(I - gamma P_pi) v = r_pi`` and the gradient is one
-    transposed solve (see :mod:`pymc_birl.op`). Up to :data:`DENSE_MAX_STATES` states the
-    solves use a native dense LU; above, a native incomplete LU (ILUT) of an earlier
-    policy's matrix preconditions GMRES, and is renewed when the extra iterations have cost
-    as much as a factorisation (see the private module ``pymc_birl.backends._numba_kernels``).
+    transposed solve (see :mod:`pymc_birl.op`). Up to :data:`DENSE_MAX_STATES` states
+    (:data:`DENSE_MAX_STATES_SOFT` for the soft operator) the solves use a native dense LU;
+    above, a native incomplete LU (ILUT) of an earlier policy's matrix preconditions GMRES,
+    and is renewed when the extra iterations have cost as much as a factorisation (see the
+    private module ``pymc_birl.backends._numba_kernels``).
     For the hard operator, the factor is first patched where the policy's actions changed
     since it was built: those rows and the rows that read them through ``L`` (two links
     deep) are refactored in place, the others kept. A stochastic policy's ``P_pi`` is
@@ -54,17 +55,25 @@ from pymc_birl.backends import _numba_callbacks as C
 from pymc_birl.backends import _numba_kernels as K
 from pymc_birl.planning import ConvergenceError
 
-__all__ = ["DENSE_MAX_STATES", "register", "clear_cache", "solver_stats"]
+__all__ = [
+    "DENSE_MAX_STATES",
+    "DENSE_MAX_STATES_SOFT",
+    "register",
+    "clear_cache",
+    "solver_stats",
+]
 
 _log = logging.getLogger("pymc_birl")
 
 # Up to this many states the numba solver factorises I - gamma P_pi densely (native LU,
-# S^3 / 3 flops, refactored whenever the policy changes); above, ILUT + GMRES. Measured
-# crossover on gridworlds (2 cores): about 130 states for the hard operator, 80 for the soft
-# one, before ILUT got five times faster (since then a warm soft call at 100 states took
-# about 0.83 ms sparse against 1.08 ms dense: the soft crossover is lower, not yet re-set).
-# Read when an Op is first compiled in a process.
+# S^3 / 3 flops, refactored whenever the policy changes); above, ILUT + GMRES. The soft
+# operator's policy changes at every call, so it refactors every Newton step and crosses
+# over earlier. Measured on gridworlds (2 cores, gamma 0.9): hard about 130 states; soft,
+# warm calls with 3e-2 moves, medians of 5 alternated runs at 100 states 1.32 ms dense
+# against 0.94 ms sparse, about even at 64 and 81 states. Read when an Op is first
+# compiled in a process.
 DENSE_MAX_STATES = 100
+DENSE_MAX_STATES_SOFT = 64
 MAX_POLICY_ITER = 1000
 # Relative accuracy of the first (intermediate) policy evaluation of a warm call, and of
 # the adjoint solve (the gradient needs less than the values' 1e-12). Measured per warm
@@ -125,6 +134,10 @@ _STATES: dict[int, OrderedDict[int, list]] = {}
 _LOCK = threading.Lock()
 
 
+def _dense_max_states(bellman: str) -> int:
+    return DENSE_MAX_STATES if bellman == "hard" else DENSE_MAX_STATES_SOFT
+
+
 def _op_id(op) -> int:
     """A content id of the Op, equal in every process (it is compiled into cached code)."""
     key = f"{op.mdp.digest}:{op.bellman}:{int(op.dynamic_transitions)}"
@@ -154,7 +167,7 @@ def _spec_for(op) -> tuple[int, _Spec]:
                 key=f"{op.bellman}:{n_s}x{n_a}",
                 n_states=n_s,
                 n_actions=n_a,
-                dense_mode=op.dynamic_transitions or n_s <= DENSE_MAX_STATES,
+                dense_mode=op.dynamic_transitions or n_s <= _dense_max_states(op.bellman),
                 indptr=indptr,
                 indices=indices,
                 data=data,

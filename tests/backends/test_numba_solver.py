@@ -229,7 +229,7 @@ def test_warm_soft_calls_stay_exact_with_loose_newton_steps(rng):
     from pymc_birl.backends import numba_backend
 
     mdp = envs.gridworld(15, 15, slip=0.1, discount=0.9)  # 225 states: ILU + GMRES
-    assert mdp.n_states > numba_backend.DENSE_MAX_STATES
+    assert mdp.n_states > numba_backend.DENSE_MAX_STATES_SOFT
     beta = 5.0
     r = pt.vector("r")
     q = q_star(r, mdp, bellman="soft", beta=beta)
@@ -246,3 +246,30 @@ def test_warm_soft_calls_stay_exact_with_loose_newton_steps(rng):
     h = 1e-5
     fd = ((f(x + h * d)[0] - f(x - h * d)[0]) * w).sum() / (2 * h)
     assert abs(got_g @ d - fd) < 1e-6 * max(1.0, abs(fd))
+
+
+@pytest.mark.parametrize(
+    ("side", "bellman", "dense"),
+    [(8, "soft", True), (9, "soft", False), (9, "hard", True), (11, "hard", False)],
+)
+def test_the_solver_is_dense_up_to_each_operators_threshold(rng, side, bellman, dense):
+    """The soft operator refactors at every Newton step, so it leaves the dense LU for ILUT +
+    GMRES at fewer states than the hard one; either way the answer is the exact Q*."""
+    pytest.importorskip("numba")
+    from pymc_birl.backends import numba_backend
+
+    mdp = envs.gridworld(side, side, slip=0.1, discount=0.9)
+    limit = numba_backend._dense_max_states(bellman)
+    assert (mdp.n_states <= limit) == dense  # the cases straddle the thresholds
+    r = pt.vector("r")
+    q = q_star(r, mdp, bellman=bellman, beta=5.0)
+    f = pytensor.function([r], q, mode="NUMBA")
+    numba_backend.clear_cache()
+    x = rng.normal(scale=0.3, size=mdp.n_states)
+    for _ in range(3):
+        x = x + rng.normal(scale=3e-2, size=x.size)
+        got = f(x)
+        assert P.bellman_residual(mdp, x, got, bellman=bellman, beta=5.0) < 1e-10
+    stats = [s for k, s in numba_backend.solver_stats().items() if f"{bellman}:{mdp.n_states}x" in k]
+    (stats,) = stats
+    assert (stats["krylov_iterations"] == 0) == dense
