@@ -111,6 +111,14 @@ ILU_RETRY_FACTOR = 1e-2
 
 _EPS = np.finfo(np.float64).eps
 
+# numba wraps negative (signed) indices around, a check on every access that also keeps LLVM
+# from optimising the loop; the hot sparse loops therefore index through unsigned copies
+# (``_U(k)``) of the stored int64 pointers and columns. Measured at 10^4 states (gamma
+# 0.99, best of 7 in alternated processes): T x with 1.2e5 entries 243-391 us against
+# 597-695 us signed (scipy: 160-210 us), an ILU solve 334-474 against 577-742 us, ILUT
+# 5.8-6.9 against 7.8-10.3 ms. (Never mix them with int64 arithmetic: numba makes a float.)
+_U = np.uint64
+
 
 # ---------------------------------------------------------------------- sparse products
 @numba.njit(cache=True)
@@ -119,8 +127,8 @@ def csr_matvec(indptr, indices, data, x, out):
     n = indptr.size - 1
     for i in range(n):
         acc = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            acc += data[k] * x[indices[k]]
+        for k in range(_U(indptr[i]), _U(indptr[i + 1])):
+            acc += data[k] * x[_U(indices[k])]
         out[i] = acc
 
 
@@ -132,8 +140,8 @@ def csr_rmatvec(indptr, indices, data, y, out):
     for i in range(n):
         yi = y[i]
         if yi != 0.0:
-            for k in range(indptr[i], indptr[i + 1]):
-                out[indices[k]] += data[k] * yi
+            for k in range(_U(indptr[i]), _U(indptr[i + 1])):
+                out[_U(indices[k])] += data[k] * yi
 
 
 @numba.njit(cache=True)
@@ -143,17 +151,17 @@ def policy_matvec(indptr, indices, data, n_a, hard, actions, probs, x, out):
     for s in range(n_s):
         acc = 0.0
         if hard:
-            r = s * n_a + actions[s]
-            for k in range(indptr[r], indptr[r + 1]):
-                acc += data[k] * x[indices[k]]
+            r = _U(s * n_a + actions[s])
+            for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                acc += data[k] * x[_U(indices[k])]
         else:
             for a in range(n_a):
                 p = probs[s * n_a + a]
                 if p != 0.0:
                     r = s * n_a + a
                     row = 0.0
-                    for k in range(indptr[r], indptr[r + 1]):
-                        row += data[k] * x[indices[k]]
+                    for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                        row += data[k] * x[_U(indices[k])]
                     acc += p * row
         out[s] = acc
 
@@ -168,16 +176,16 @@ def policy_rmatvec(indptr, indices, data, n_a, hard, actions, probs, y, out):
         if ys == 0.0:
             continue
         if hard:
-            r = s * n_a + actions[s]
-            for k in range(indptr[r], indptr[r + 1]):
-                out[indices[k]] += data[k] * ys
+            r = _U(s * n_a + actions[s])
+            for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                out[_U(indices[k])] += data[k] * ys
         else:
             for a in range(n_a):
                 p = probs[s * n_a + a] * ys
                 if p != 0.0:
                     r = s * n_a + a
-                    for k in range(indptr[r], indptr[r + 1]):
-                        out[indices[k]] += data[k] * p
+                    for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                        out[_U(indices[k])] += data[k] * p
 
 
 @numba.njit(cache=True)
@@ -302,8 +310,8 @@ def _policy_rows(indptr, indices, data, n_a, hard, actions, probs, scale, n_s, i
             elif probs[s * n_a + a] == 0.0:
                 continue
             r = s * n_a + a
-            for k in range(indptr[r], indptr[r + 1]):
-                j = indices[k]
+            for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                j = _U(indices[k])
                 if mark[j] != s:
                     mark[j] = s
                     nnz += 1
@@ -329,15 +337,15 @@ def _policy_rows(indptr, indices, data, n_a, hard, actions, probs, scale, n_s, i
                 if p == 0.0:
                     continue
             r = s * n_a + a
-            for k in range(indptr[r], indptr[r + 1]):
-                j = indices[k]
+            for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                j = _U(indices[k])
                 if mark[j] != s:
                     mark[j] = s
                     pos[j] = k_out
-                    mi[k_out] = j
+                    mi[k_out] = indices[k]
                     mx[k_out] = 0.0
                     k_out += 1
-                mx[pos[j]] += scale * p * data[k]
+                mx[_U(pos[j])] += scale * p * data[k]
         mp[s + 1] = k_out
     return mp, mi, mx
 
@@ -388,14 +396,15 @@ def _grow(a, need):
 def _scatter_add(i, j, x, w, mark, cols, nz, heap, hsize):
     """``w[j] += x`` in row ``i``'s scattered work row: a new column is zeroed, listed in
     ``cols`` and, left of the diagonal, pushed on the heap. Returns ``(nz, hsize)``."""
-    if mark[j] != i:
-        mark[j] = i
-        w[j] = 0.0
+    uj = _U(j)
+    if mark[uj] != i:
+        mark[uj] = i
+        w[uj] = 0.0
         cols[nz] = j
         nz += 1
         if j < i:
             hsize = _heap_push(heap, hsize, j)
-    w[j] += x
+    w[uj] += x
     return nz, hsize
 
 
@@ -410,7 +419,8 @@ def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, u
     """
     work = 0
     while hsize > 0:
-        k, hsize = _heap_pop(heap, hsize)
+        top, hsize = _heap_pop(heap, hsize)
+        k = _U(top)
         wk = w[k]
         if wk == 0.0:
             continue
@@ -419,7 +429,7 @@ def _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, u_start, u_end, ui, ux, u
             w[k] = 0.0
             continue
         w[k] = wk
-        for p in range(u_start[k], u_end[k]):
+        for p in range(_U(u_start[k]), _U(u_end[k])):
             nz, hsize = _scatter_add(i, ui[p], -wk * ux[p], w, mark, cols, nz, heap, hsize)
         work += u_end[k] - u_start[k]
     return nz, work
@@ -435,8 +445,8 @@ def _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu):
     diag = 0.0
     for t in range(nz):
         j = cols[t]
-        x = w[j]
-        w[j] = 0.0
+        x = w[_U(j)]
+        w[_U(j)] = 0.0
         if j == i:
             diag = x
         elif x != 0.0 and abs(x) >= thresh:
@@ -489,10 +499,10 @@ def ilut(mp, mi, mx, n, drop):
         nz = 0
         hsize = 0
         norm = 0.0
-        for k in range(mp[i], mp[i + 1]):
+        for k in range(_U(mp[i]), _U(mp[i + 1])):
             j = mi[k]
-            w[j] = mx[k]
-            mark[j] = i
+            w[_U(j)] = mx[k]
+            mark[_U(j)] = i
             cols[nz] = j
             nz += 1
             norm += mx[k] * mx[k]
@@ -565,8 +575,8 @@ def ilut_patch_rows(
     nu = np.int64(used[1])
     reallocated = False
     for i in range(n):
-        for p in range(ls[i], le[i]):
-            d = dist[li[p]] + 1
+        for p in range(_U(ls[i]), _U(le[i])):
+            d = dist[_U(li[p])] + 1
             if d < dist[i]:
                 dist[i] = d
         if dist[i] > depth:
@@ -577,14 +587,14 @@ def ilut_patch_rows(
         cols[0] = i
         nz = 1
         hsize = 0
-        row = i * n_a + actions[i]
-        for k in range(indptr[row], indptr[row + 1]):
+        row = _U(i * n_a + actions[i])
+        for k in range(_U(indptr[row]), _U(indptr[row + 1])):
             nz, hsize = _scatter_add(
                 i, indices[k], -gamma * data[k], w, mark, cols, nz, heap, hsize
             )
         norm = 0.0
         for c in range(nz):
-            norm += w[cols[c]] * w[cols[c]]
+            norm += w[_U(cols[c])] * w[_U(cols[c])]
         thresh = drop * np.sqrt(norm)
         nz, _ = _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, us, ue, ui, ux, ud, thresh)
         if nl + nz > li.size:
@@ -652,13 +662,13 @@ def ilu_solve(ints, floats, b, out, transpose):
     if not transpose:
         for i in range(n):  # L y = b
             acc = b[i]
-            for p in range(ls[i], le[i]):
-                acc -= lx[p] * out[li[p]]
+            for p in range(_U(ls[i]), _U(le[i])):
+                acc -= lx[p] * out[_U(li[p])]
             out[i] = acc
         for i in range(n - 1, -1, -1):  # U x = y
             acc = out[i]
-            for p in range(us[i], ue[i]):
-                acc -= ux[p] * out[ui[p]]
+            for p in range(_U(us[i]), _U(ue[i])):
+                acc -= ux[p] * out[_U(ui[p])]
             out[i] = acc * ud[i]
     else:
         for i in range(n):
@@ -667,13 +677,13 @@ def ilu_solve(ints, floats, b, out, transpose):
             zi = out[i] * ud[i]
             out[i] = zi
             if zi != 0.0:
-                for p in range(us[i], ue[i]):
-                    out[ui[p]] -= ux[p] * zi
+                for p in range(_U(us[i]), _U(ue[i])):
+                    out[_U(ui[p])] -= ux[p] * zi
         for i in range(n - 1, -1, -1):  # L^T x = z
             xi = out[i]
             if xi != 0.0:
-                for p in range(ls[i], le[i]):
-                    out[li[p]] -= lx[p] * xi
+                for p in range(_U(ls[i]), _U(le[i])):
+                    out[_U(li[p])] -= lx[p] * xi
 
 
 @numba.njit(cache=True)
