@@ -270,6 +270,6 @@ def test_the_solver_is_dense_up_to_each_operators_threshold(rng, side, bellman, 
         x = x + rng.normal(scale=3e-2, size=x.size)
         got = f(x)
         assert P.bellman_residual(mdp, x, got, bellman=bellman, beta=5.0) < 1e-10
-    stats = [s for k, s in numba_backend.solver_stats().items() if f"{bellman}:{mdp.n_states}x" in k]
-    (stats,) = stats
+    key = f"{bellman}:{mdp.n_states}x"
+    (stats,) = [s for k, s in numba_backend.solver_stats().items() if key in k]
     assert (stats["krylov_iterations"] == 0) == dense
