@@ -445,8 +445,9 @@ def _ilut_store(i, nz, w, cols, thresh, li, lx, nl, ui, ux, nu):
     diag = 0.0
     for t in range(nz):
         j = cols[t]
-        x = w[_U(j)]
-        w[_U(j)] = 0.0
+        uj = _U(j)
+        x = w[uj]
+        w[uj] = 0.0
         if j == i:
             diag = x
         elif x != 0.0 and abs(x) >= thresh:
@@ -501,8 +502,9 @@ def ilut(mp, mi, mx, n, drop):
         norm = 0.0
         for k in range(_U(mp[i]), _U(mp[i + 1])):
             j = mi[k]
-            w[_U(j)] = mx[k]
-            mark[_U(j)] = i
+            uj = _U(j)
+            w[uj] = mx[k]
+            mark[uj] = i
             cols[nz] = j
             nz += 1
             norm += mx[k] * mx[k]
@@ -594,7 +596,8 @@ def ilut_patch_rows(
             )
         norm = 0.0
         for c in range(nz):
-            norm += w[_U(cols[c])] * w[_U(cols[c])]
+            wc = w[_U(cols[c])]
+            norm += wc * wc
         thresh = drop * np.sqrt(norm)
         nz, _ = _ilut_eliminate(i, nz, hsize, w, mark, cols, heap, us, ue, ui, ux, ud, thresh)
         if nl + nz > li.size:
