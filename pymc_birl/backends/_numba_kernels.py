@@ -743,36 +743,69 @@ def _inf_norm(x):
 
 
 @numba.njit(cache=True)
+def _policy_products(indptr, indices, data, n_a, hard, actions, probs, transpose, x, out, out_abs):
+    """``out = P_pi x`` and ``out_abs = P_pi |x|`` (or both transposed) in one pass.
+
+    The residual's rounding floor needs ``|P| |x|``; reading ``P`` once for both products
+    costs little more than one of them (a second pass costs a whole product).
+    """
+    out[:] = 0.0
+    out_abs[:] = 0.0
+    n_s = out.size
+    for s in range(n_s):
+        xs = x[s]
+        axs = abs(xs)
+        for a in range(1 if hard else n_a):
+            if hard:
+                r = _U(s * n_a + actions[s])
+                p = 1.0
+            else:
+                r = _U(s * n_a + a)
+                p = probs[s * n_a + a]
+                if p == 0.0:
+                    continue
+            acc = 0.0
+            aacc = 0.0
+            if transpose:
+                for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                    c = _U(indices[k])
+                    d = p * data[k]
+                    out[c] += d * xs
+                    out_abs[c] += d * axs
+            else:
+                for k in range(_U(indptr[r]), _U(indptr[r + 1])):
+                    d = data[k]
+                    xc = x[_U(indices[k])]
+                    acc += d * xc
+                    aacc += d * abs(xc)
+                out[s] += p * acc
+                out_abs[s] += p * aacc
+
+
+@numba.njit(cache=True)
 def _residual(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, b, x, tol, r, w):
     """``r = b - M x``; returns ``(|r|_inf, rounding floor of |r|_inf)``.
 
     The floor is what rounding alone leaves in the residual,
     ``16 eps max_i (|b| + |x| + gamma |P| |x|)_i``: no solver gets below it, so asking for
-    less would never stop (the adjoint's column sums of ``P`` can be large). It costs one
-    more product with ``P`` and matters only above ``tol``: a residual within ``tol`` gets
-    a floor of 0.
+    less would never stop (the adjoint's column sums of ``P`` can be large). It matters only
+    above ``tol``: a residual within ``tol`` gets a floor of 0.
     """
     n = b.size
-    apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, x, w)
+    _policy_products(indptr, indices, data, n_a, hard, actions, probs, transpose, x, w, r[n:])
     rmax = 0.0
-    for i in range(n):
-        r[i] = b[i] - w[i]
-        a = abs(r[i])
-        if a > rmax:
-            rmax = a
-    if rmax <= tol:
-        return rmax, 0.0
-    for i in range(n):
-        w[i] = abs(x[i])
-    if transpose:
-        policy_rmatvec(indptr, indices, data, n_a, hard, actions, probs, w, r[n:])
-    else:
-        policy_matvec(indptr, indices, data, n_a, hard, actions, probs, w, r[n:])
     fmax = 0.0
     for i in range(n):
-        f = abs(b[i]) + w[i] + gamma * r[n + i]
+        ri = b[i] - (x[i] - gamma * w[i])
+        r[i] = ri
+        a = abs(ri)
+        if a > rmax:
+            rmax = a
+        f = abs(b[i]) + abs(x[i]) + gamma * r[n + i]
         if f > fmax:
             fmax = f
+    if rmax <= tol:
+        return rmax, 0.0
     return rmax, 16.0 * _EPS * fmax
 
 
@@ -808,6 +841,9 @@ def gmres(
     n = b.size
     m = min(GMRES_RESTART, n)
     basis = np.empty((m + 1, n))
+    # the preconditioned directions M0^{-1} v_j, kept so that the update x += M0^{-1} V y
+    # is a combination of them rather than one more application of the factor
+    zs = np.empty((m, n))
     hess = np.zeros((m + 1, m))
     cs = np.zeros(m)
     sn = np.zeros(m)
@@ -815,7 +851,6 @@ def gmres(
     yk = np.zeros(m)
     r = np.empty(2 * n)
     w = np.empty(n)
-    z = np.empty(n)
     total = 0
     for cycle in range(max_cycles + 1):
         rnorm, floor = _residual(
@@ -834,8 +869,8 @@ def gmres(
         hess[:, :] = 0.0
         k = 0
         for j in range(m):
-            apply_factor(ints, floats, basis[j], z, transpose)
-            apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, z, w)
+            apply_factor(ints, floats, basis[j], zs[j], transpose)
+            apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, zs[j], w)
             total += 1
             for i in range(j + 1):  # modified Gram-Schmidt
                 h = np.dot(w, basis[i])
@@ -866,20 +901,16 @@ def gmres(
                 break
             for t in range(n):
                 basis[j + 1, t] = w[t] / hn
-        # back substitution for the Krylov coefficients, then x += M0^{-1} V y
+        # back substitution for the Krylov coefficients, then x += M0^{-1} V y = Z y
         for i in range(k - 1, -1, -1):
             acc = g[i]
             for t in range(i + 1, k):
                 acc -= hess[i, t] * yk[t]
             yk[i] = acc / hess[i, i]
-        w[:] = 0.0
         for i in range(k):
             c = yk[i]
             for t in range(n):
-                w[t] += c * basis[i, t]
-        apply_factor(ints, floats, w, z, transpose)
-        for t in range(n):
-            x[t] += z[t]
+                x[t] += c * zs[i, t]
     return total, False
 
 

@@ -273,3 +273,48 @@ def test_the_solver_is_dense_up_to_each_operators_threshold(rng, side, bellman, 
     key = f"{bellman}:{mdp.n_states}x"
     (stats,) = [s for k, s in numba_backend.solver_stats().items() if key in k]
     assert (stats["krylov_iterations"] == 0) == dense
+
+
+@pytest.mark.parametrize("hard", [True, False])
+@pytest.mark.parametrize("transpose", [False, True])
+def test_the_residual_and_its_rounding_floor_match_their_definitions(rng, hard, transpose):
+    """GMRES's convergence test reads ``r = b - M x`` and the floor
+    ``16 eps max(|b| + |x| + gamma |P| |x|)`` from one pass over ``P``; both against dense
+    products, for deterministic and stochastic policies and for ``M`` and ``M^T``."""
+    pytest.importorskip("numba")
+    from pymc_birl.backends import _numba_kernels as K
+
+    gamma = 0.95
+    mdp, ip, ix, dx = _gridworld_csr(6, gamma)
+    n, n_a = mdp.n_states, mdp.n_actions
+    t = mdp.continuation_matrix.toarray().reshape(n, n_a, n)
+    if hard:
+        actions = rng.integers(n_a, size=n).astype(np.int64)
+        probs = np.zeros(0)
+        p = t[np.arange(n), actions]
+    else:
+        actions = np.zeros(0, dtype=np.int64)
+        probs = rng.dirichlet(np.ones(n_a), size=n)
+        probs[rng.random(n) < 0.3, 0] = 0.0  # zero-probability actions are skipped
+        probs /= probs.sum(axis=1, keepdims=True)
+        p = np.einsum("sa,sat->st", probs, t)
+        probs = probs.ravel()
+    if transpose:
+        p = p.T
+    b, x = rng.normal(size=n), rng.normal(size=n)
+    r, w = np.empty(2 * n), np.empty(n)
+    rnorm, floor = K._residual(
+        ip, ix, dx, n_a, hard, actions, probs, gamma, transpose, b, x, 0.0, r, w
+    )  # fmt: skip
+    want_r = b - (x - gamma * p @ x)
+    np.testing.assert_allclose(r[:n], want_r, rtol=0, atol=1e-13)
+    assert rnorm == pytest.approx(np.abs(want_r).max(), rel=1e-12)
+    want_floor = (
+        16 * np.finfo(float).eps * np.max(np.abs(b) + np.abs(x) + gamma * np.abs(p) @ np.abs(x))
+    )
+    assert floor == pytest.approx(want_floor, rel=1e-12)
+    # within tol the floor is not needed and reported as 0
+    assert (
+        K._residual(ip, ix, dx, n_a, hard, actions, probs, gamma, transpose, b, x, 1e9, r, w)[1]
+        == 0.0
+    )
