@@ -19,7 +19,7 @@ from pymc_birl.backends import _numba_kernels as K
 # (and every solver compiled against it would fail to type) unless a layout change edits
 # this file too. The check makes sure it does.
 N_INTS = 10
-N_FLOATS = 12
+N_FLOATS = 13
 if (N_INTS, N_FLOATS) != (K.N_INTS, K.N_FLOATS):
     raise ImportError(
         "pymc_birl.backends._numba_callbacks: update N_INTS/N_FLOATS to the state layout of "

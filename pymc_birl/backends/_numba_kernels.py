@@ -66,7 +66,8 @@ F_F_PROBS = 8  # (S*A,) policy probabilities the factor was built for (soft)
 F_T_DATA = 9  # continuation matrix, CSR values
 F_POLICY = 10  # (S*A,) policy of the last forward solution
 F_KEEP = 11  # (S,) 1.0 for non-terminal states, 0.0 for terminal ones
-N_FLOATS = 12
+F_TV = 12  # (S*A,) T V of the stored V (written by the gradient call, see M_TV_VALID)
+N_FLOATS = 13
 
 # Entries of the meta array.
 M_HAS_WARM = 0  # a previous forward solution is stored
@@ -91,7 +92,8 @@ M_DENSE_MODE = 18  # 1: dense LU solves (small S or variable dynamics), 0: ILU +
 M_N_PATCH = 19  # factors patched in the rows where a deterministic policy changed (statistics)
 M_L_USED = 20  # entries of the L pool in use (the rest is room for patched rows)
 M_U_USED = 21  # entries of the U pool in use
-N_META = 22
+M_TV_VALID = 22  # 1: F_TV is T F_V (the next forward starts from it without a product)
+N_META = 23
 
 FACTOR_DENSE = 1.0
 FACTOR_SPARSE = 2.0
@@ -727,6 +729,7 @@ def with_factor(ints, floats, ls, le, li, us, ue, ui, lx, ux, ud):
         floats[F_T_DATA],
         floats[F_POLICY],
         floats[F_KEEP],
+        floats[F_TV],
     )
     return new_ints, new_floats
 

@@ -198,6 +198,7 @@ def _new_state(spec: _Spec) -> list:
     floats[K.F_T_DATA] = spec.data
     floats[K.F_POLICY] = np.zeros(n_s * n_a)
     floats[K.F_KEEP] = spec.keep
+    floats[K.F_TV] = np.zeros(n_s * n_a)
     return [ints, floats]
 
 
@@ -556,13 +557,17 @@ def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, 
         actions[:] = ints[K.I_ACTIONS]
         v[:] = floats[K.F_V]
         # One greedy step with the old values and the new reward predicts most of the
-        # actions that the move flips, which usually saves a policy evaluation.
-        K.csr_matvec(indptr, indices, data, v, tv)
+        # actions that the move flips, which usually saves a policy evaluation. (T V of
+        # the old values is there if the gradient of the last call was taken.)
+        tv_old = floats[K.F_TV]
+        if meta[K.M_TV_VALID] != 1.0:
+            K.csr_matvec(indptr, indices, data, v, tv_old)
         for i in range(n_s * n_a):
-            q[i] = r[i] + gamma * tv[i]
+            q[i] = r[i] + gamma * tv_old[i]
         _improve(q, actions, n_s, n_a)
     else:
         K.argmax_rows(r, n_s, n_a, actions)
+    meta[K.M_TV_VALID] = 0.0
     # The first evaluation of a warm call is usually followed by more flips: it is solved
     # to LOOSE_RTOL only, and every later one (and a final refinement) to SOLVE_RTOL.
     loose = meta[K.M_HAS_WARM] == 1.0 and not dense_mode
@@ -632,8 +637,15 @@ def _forward_soft(
     probs = np.empty(n_s * n_a)
     last = np.inf
     it = 0
-    while True:
+    # T V of the warm start is there if the gradient of the last call was taken
+    if meta[K.M_HAS_WARM] == 1.0 and meta[K.M_TV_VALID] == 1.0:
+        tv[:] = floats[K.F_TV]
+    else:
         K.csr_matvec(indptr, indices, data, v, tv)
+    meta[K.M_TV_VALID] = 0.0
+    while True:
+        if it > 0:
+            K.csr_matvec(indptr, indices, data, v, tv)
         for i in range(n_s * n_a):
             q[i] = r[i] + gamma * tv[i]
         # the policy too: the Newton step needs it, and so does the state after the last
@@ -772,8 +784,12 @@ def _adjoint(
         for a in range(n_a):
             i = s * n_a + a
             lam[i] = g[i] + probs[i] * y[s]
-    tv = np.empty(n_s * n_a)
+    # T V: of the stored V when this gradient belongs to the last forward, where the next
+    # forward's first step finds it
+    tv = floats[K.F_TV] if matched else np.empty(n_s * n_a)
     K.csr_matvec(indptr, indices, data, v, tv)
+    if matched:
+        meta[K.M_TV_VALID] = 1.0
     g_gamma = 0.0
     for i in range(n_s * n_a):
         g_gamma += lam[i] * tv[i]
@@ -787,9 +803,10 @@ def _adjoint(
                 if p > 0.0:
                     ent -= p * np.log(p)
             dv[s] = -ent / (beta * beta)
-        K.csr_matvec(indptr, indices, data, dv, tv)
+        tdv = np.empty(n_s * n_a)
+        K.csr_matvec(indptr, indices, data, dv, tdv)
         for i in range(n_s * n_a):
-            g_beta += lam[i] * tv[i]
+            g_beta += lam[i] * tdv[i]
         g_beta *= gamma
     scalars[0] = g_gamma
     scalars[1] = g_beta
@@ -846,6 +863,7 @@ def _solver(op_id, mode, flags, n_s, n_a, p_r, p_q, p_g, p_t, p_lam, p_gt, p_sc,
     if (
         floats[K.F_V].size != n_s
         or floats[K.F_Q].size != n_s * n_a
+        or floats[K.F_TV].size != n_s * n_a
         or (dense_mode and floats[K.F_DENSE_LU].size != n_s * n_s)
         or (not dynamic and ints[K.I_T_INDPTR].size != n_s * n_a + 1)
     ):
@@ -854,6 +872,7 @@ def _solver(op_id, mode, flags, n_s, n_a, p_r, p_q, p_g, p_t, p_lam, p_gt, p_sc,
         t = numba.carray(_as_voidptr(p_t), (n_s, n_a, n_s), np.float64)
         indptr, indices, data = _dense_to_csr(t, floats[K.F_KEEP], n_s, n_a)
         floats[K.F_META][K.M_HAS_FACTOR] = 0.0  # the dynamics changed: the factor is stale
+        floats[K.F_META][K.M_TV_VALID] = 0.0  # and so is T V
     else:
         indptr, indices, data = ints[K.I_T_INDPTR], ints[K.I_T_INDICES], floats[K.F_T_DATA]
     q = numba.carray(_as_voidptr(p_q), (n_s * n_a,), np.float64)

@@ -318,3 +318,44 @@ def test_the_residual_and_its_rounding_floor_match_their_definitions(rng, hard, 
         K._residual(ip, ix, dx, n_a, hard, actions, probs, gamma, transpose, b, x, 1e9, r, w)[1]
         == 0.0
     )
+
+
+@pytest.mark.parametrize("bellman", ["hard", "soft"])
+@pytest.mark.parametrize("side", [5, 15])  # dense LU, and ILU + GMRES
+def test_the_next_forward_starts_from_the_gradients_product_with_t(rng, bellman, side):
+    """The gradient computes T V of the forward's V (for d/d gamma); the state keeps it, and
+    the next forward starts from it instead of multiplying again. It must be exactly T V,
+    be dropped once V changes, and leave every answer the exact fixed point."""
+    pytest.importorskip("numba")
+    from pymc_birl.backends import _numba_kernels as K
+    from pymc_birl.backends import numba_backend as NB
+
+    mdp = envs.gridworld(side, side, slip=0.1, discount=0.95)
+    beta = 5.0
+    r = pt.vector("r")
+    q = q_star(r, mdp, bellman=bellman, beta=beta)
+    w = rng.normal(size=(mdp.n_states, mdp.n_actions))
+    with_grad = pytensor.function([r], [q, pt.grad((q * w).sum(), r)], mode="NUMBA")
+    forward_only = pytensor.function([r], q, mode="NUMBA")
+    NB.clear_cache()
+    import scipy.sparse as sp
+
+    t = sp.csr_matrix(mdp.continuation_matrix).reshape(-1, mdp.n_states)
+
+    def state():
+        (states,) = NB._STATES.values()
+        (st,) = states.values()
+        return st[1]
+
+    x = rng.normal(scale=0.3, size=mdp.n_states)
+    for step, fn in enumerate([with_grad, forward_only, forward_only, with_grad, with_grad]):
+        x = x + rng.normal(scale=1e-2, size=x.size)
+        out = fn(x)
+        got_q = out[0] if fn is with_grad else out
+        assert P.bellman_residual(mdp, x, got_q, bellman=bellman, beta=beta) < 1e-10, step
+        floats = state()
+        if fn is with_grad:
+            assert floats[K.F_META][K.M_TV_VALID] == 1.0
+            np.testing.assert_allclose(floats[K.F_TV], t @ floats[K.F_V], rtol=0, atol=1e-12)
+        else:
+            assert floats[K.F_META][K.M_TV_VALID] == 0.0
