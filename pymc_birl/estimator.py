@@ -97,8 +97,9 @@ class BIRL:
             One of ``"auto"``, ``"nuts"``, ``"nutpie"``, ``"numpyro"``, ``"blackjax"``,
             ``"metropolis"``, ``"policywalk"``, ``"advi"``, ``"map"``.
             ``"auto"`` (default): the fastest NUTS installed, from
-            :func:`pymc_birl.backends.default_sampler` (nutpie if installed, numpyro on a GPU
-            for large MDPs, else PyMC's NUTS); the method chosen is stored in
+            :func:`pymc_birl.backends.default_sampler` (nutpie if installed; PyMC's NUTS on
+            numba from :data:`pymc_birl.backends.PYMC_NUTS_MIN_STATES` states on; numpyro on
+            a GPU for large MDPs); the method chosen is stored in
             ``idata.posterior.attrs["birl_fit_method"]`` and in ``fit_method``.
             ``"nuts"``: PyMC's NUTS, compiled by numba when it is installed
             (``compile_kwargs`` from :func:`pymc_birl.backends.pymc_compile_kwargs`: the

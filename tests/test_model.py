@@ -13,6 +13,7 @@ from pymc_birl import (
     simulate_demonstrations,
 )
 from pymc_birl import planning as P
+from pymc_birl.backends import pymc_compile_kwargs
 from pymc_birl.diagnostics import trajectory_log_likelihood
 
 matplotlib.use("Agg")
@@ -65,8 +66,19 @@ def test_nuts_matches_quadrature_soft(tiny):
     mean, sd = quadrature_posterior(
         mdp, demos, beta=BETA, bellman="soft", n_grid=41, half_width=4.0
     )
+    # On the native numba Op where it is installed (the C backend's soft solve runs in
+    # Python, 5x slower per step; the hard test above keeps the C backend's sampling, and
+    # the parity tests check that both backends give the same logp and gradient).
     with build_birl_model(mdp, demos, beta=BETA, bellman="soft"):
-        idata = pm.sample(1200, tune=800, chains=2, cores=1, random_seed=12, progressbar=False)
+        idata = pm.sample(
+            1200,
+            tune=800,
+            chains=2,
+            cores=1,
+            random_seed=12,
+            progressbar=False,
+            compile_kwargs=pymc_compile_kwargs(),
+        )
     _check_against_exact(idata, mean, sd)
 
 

@@ -21,17 +21,20 @@ compiles PyMC's own NUTS with numba (:func:`pymc_compile_kwargs`).
 
 Trade-offs (2-core CPU; ``benchmarks/bench_backends.py`` measures them):
 
-- **nutpie** (numba): the fastest per gradient. The solver keeps warm starts and sparse
-  factorisations per chain thread, so a leapfrog step usually costs one or two exact policy
-  evaluations done natively. Compiling a model takes seconds the first time and much less
-  afterwards (kernels are cached on disk). Its low-rank mass-matrix adaptation
+- **nutpie** (numba): the least overhead per gradient. The solver keeps warm starts and
+  sparse factorisations per chain thread, so a leapfrog step usually costs one or two exact
+  policy evaluations done natively. Compiling a model takes seconds the first time and much
+  less afterwards (kernels are cached on disk). Its low-rank mass-matrix adaptation
   (``low_rank_modified_mass_matrix=True``) helps the strongly correlated reward posteriors
-  of small MDPs (up to a few hundred reward dimensions); :func:`sample` turns it on there.
+  of small MDPs (up to :data:`LOW_RANK_MAX_DIM` reward dimensions); :func:`sample` turns it
+  on there. The default below :data:`PYMC_NUTS_MIN_STATES` states.
 - **PyMC NUTS**: with ``compile_kwargs={"mode": "NUMBA"}`` it runs the native Op too
   (measured on a 5x5 gridworld: 8.5 times the ESS per second of the C backend, for about
   12 s more compilation; :func:`sample` and ``BIRL.fit`` ask for it whenever numba is
   installed, which pytensor requires). On the default C backend the solver runs in
-  Python/scipy, several times slower per gradient.
+  Python/scipy, several times slower per gradient. The default from
+  :data:`PYMC_NUTS_MIN_STATES` states on, where it gave 1.3-1.4 times nutpie's ESS per
+  second (chains as processes; fewer gradients per draw than nutpie's adaptation took).
 - **numpyro / blackjax** (JAX): the route to GPUs and to many vectorised chains
   (``chain_method="vectorized"``). Pure JAX has no warm start across calls (every
   gradient solves from scratch) and no sparse direct solver: up to a few hundred states
@@ -61,6 +64,7 @@ __all__ = [
     "default_chain_method",
     "pymc_compile_kwargs",
     "LOW_RANK_MAX_DIM",
+    "PYMC_NUTS_MIN_STATES",
     "register_numba",
     "register_jax",
 ]
@@ -190,20 +194,40 @@ def _jax_on_gpu() -> bool:
         return False
 
 
-def default_sampler(n_states: int | None = None) -> str:
-    """The sampler :func:`sample` uses: nutpie if installed, else numpyro, else PyMC's NUTS.
+# From this many states on, default_sampler() prefers PyMC's NUTS compiled by numba (chains
+# as processes) to nutpie. Measured on 2 cores (benchmarks/bench_backends.py posterior, soft
+# gridworlds, 2 chains of 500 + 1000 draws): 100 states, nutpie with its low-rank mass
+# matrix 31.1 ESS/s against PyMC's 20.5 (medians of 3); 225 states, PyMC's 14.7 against
+# nutpie's 10.3 (low-rank) and 5.7 (diagonal); 400 states, PyMC's 7.8 (median of 3)
+# against nutpie's 6.2 (diagonal) and 2.9 (low-rank). nutpie took more gradients per draw.
+PYMC_NUTS_MIN_STATES = 200
 
-    With JAX already running on a GPU and a large MDP (``n_states >= 2000``), numpyro
-    (vectorised chains on the GPU) is chosen over nutpie.
+
+def default_sampler(n_states: int | None = None) -> str:
+    """The sampler :func:`sample` uses for an MDP of ``n_states`` states.
+
+    nutpie if installed (else numpyro, else PyMC's NUTS); from
+    :data:`PYMC_NUTS_MIN_STATES` states on, PyMC's NUTS when numba is installed (it then
+    runs the native Op, and was faster per effective sample there); with JAX already running
+    on a GPU and a large MDP (``n_states >= 2000``), numpyro (vectorised chains on the GPU).
+
+    Examples
+    --------
+    >>> from pymc_birl.backends import available_samplers, default_sampler
+    >>> default_sampler(25) == available_samplers()[0]
+    True
     """
     avail = available_samplers()
     if n_states is not None and n_states >= 2000 and "numpyro" in avail and _jax_on_gpu():
         return "numpyro"
+    if n_states is not None and n_states >= PYMC_NUTS_MIN_STATES and find_spec("numba"):
+        return "pymc"
     return avail[0]
 
 
-# Up to this many free dimensions sample() asks nutpie for its low-rank mass matrix.
-LOW_RANK_MAX_DIM = 500
+# Up to this many free dimensions sample() asks nutpie for its low-rank mass matrix (on 225
+# dimensions it gave 10.3 ESS/s against the diagonal one's 5.7, on 400 2.9 against 6.2).
+LOW_RANK_MAX_DIM = 300
 
 
 def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):

@@ -36,6 +36,7 @@ Compilation
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import logging
 import threading
@@ -217,9 +218,29 @@ def _thread_state(op_id: int) -> list:
     return state
 
 
+_PINNED = threading.local()
+
+
+def _pin_thread_state() -> None:
+    """Keep this thread's Python thread state alive between objmode callbacks.
+
+    nutpie runs chains on threads that Python did not start. There, every objmode entry
+    (``PyGILState_Ensure``) creates a Python thread state and its exit destroys it again;
+    with two chains that cost about 0.25 ms per gradient, more than a 5x5 gridworld's whole
+    logp + gradient, and made two threads slower than one. One unmatched
+    ``PyGILState_Ensure`` per thread keeps the state (the GIL itself is still released at
+    every objmode exit); what stays behind is one thread state per native thread that ever
+    called the solver.
+    """
+    if not getattr(_PINNED, "done", False):
+        ctypes.pythonapi.PyGILState_Ensure()
+        _PINNED.done = True
+
+
 def _fetch(op_id: int) -> tuple[tuple, tuple, int]:
     """This thread's state for the Op ``op_id`` (called from native code through objmode)."""
     try:
+        _pin_thread_state()
         ints, floats = _thread_state(op_id)
     except Exception:  # never let an exception cross the C boundary
         _log.exception("q_star (numba): no state for op %s", op_id)

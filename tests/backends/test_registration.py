@@ -1,5 +1,6 @@
 """Lazy registration with pytensor's dispatchers, sampler selection, solver state."""
 
+import importlib.util
 import subprocess
 import sys
 import textwrap
@@ -78,6 +79,11 @@ def test_available_and_default_sampler():
     assert avail[-1] == "pymc"
     assert backends.default_sampler() == avail[0]
     assert backends.default_sampler(n_states=10) in avail
+    # from PYMC_NUTS_MIN_STATES states on, PyMC's NUTS on the native numba Op
+    large = backends.PYMC_NUTS_MIN_STATES
+    assert backends.default_sampler(n_states=large - 1) == avail[0]
+    expected = "pymc" if importlib.util.find_spec("numba") else avail[0]
+    assert backends.default_sampler(n_states=large) == expected
 
 
 def test_numba_state_is_per_thread_and_clearable():
@@ -101,6 +107,39 @@ def test_numba_state_is_per_thread_and_clearable():
     assert max(s["threads"] for s in stats.values()) == 2
     numba_backend.clear_cache()
     assert numba_backend.solver_stats() == {}
+
+
+def test_numba_state_lookup_pins_each_threads_python_state_once(monkeypatch):
+    """The objmode state lookup keeps a thread's Python thread state alive with one
+    unmatched ``PyGILState_Ensure`` per thread (on threads Python did not start, as
+    nutpie's, every objmode call would otherwise create and destroy one)."""
+    pytest.importorskip("numba")
+    import threading
+
+    from pymc_birl.backends import numba_backend
+
+    calls = []
+
+    class FakeApi:
+        @staticmethod
+        def PyGILState_Ensure():  # noqa: N802 (the C API's name)
+            calls.append(threading.get_ident())
+            return 1
+
+    monkeypatch.setattr(numba_backend.ctypes, "pythonapi", FakeApi)
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    r = pt.vector("r")
+    f = pytensor.function([r], q_star(r, mdp), mode="NUMBA")
+
+    def three_calls():
+        for _ in range(3):
+            f(np.zeros(mdp.n_states))
+
+    threads = [threading.Thread(target=three_calls) for _ in range(2)]
+    for t in threads:
+        t.start()
+        t.join()
+    assert len(calls) == 2  # once per thread, not per call (the OS may reuse the ident)
 
 
 def test_numba_invalid_inputs():

@@ -8,6 +8,7 @@ import pytest
 from _backend_helpers import assert_means_agree
 
 from pymc_birl import build_birl_model, envs, simulate_demonstrations
+from pymc_birl.backends import pymc_compile_kwargs
 
 
 def _model(side, bellman, reward="state", *, deterministics=(), n_traj=10, horizon=6, seed=0):
@@ -85,10 +86,20 @@ def test_nutpie_chains_as_threads_are_isolated():
 # ---------------------------------------------------------------------- posterior agreement
 @pytest.fixture(scope="module")
 def tiny_reference():
-    """PyMC NUTS (C backend) on a 3x3 soft-Bellman model: the reference posterior."""
+    """PyMC NUTS on a 3x3 soft-Bellman model: the reference posterior (compiled with numba
+    where it is installed, as ``BIRL.fit`` does: the C backend's soft solve runs in Python,
+    several times slower per step, and its gradients are checked by the parity tests)."""
     _mdp, model = _model(3, "soft")
     with model:
-        idata = pm.sample(draws=300, tune=200, chains=2, cores=1, random_seed=5, progressbar=False)
+        idata = pm.sample(
+            draws=300,
+            tune=200,
+            chains=2,
+            cores=1,
+            random_seed=5,
+            progressbar=False,
+            compile_kwargs=pymc_compile_kwargs(),
+        )
     return model, idata
 
 

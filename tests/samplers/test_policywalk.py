@@ -6,6 +6,7 @@ from reference_posteriors import batched_q, quadrature_posterior, tiny_problem
 from scipy import stats
 
 from pymc_birl import Demonstrations, TabularMDP, build_birl_model
+from pymc_birl.backends import pymc_compile_kwargs
 from pymc_birl.samplers import PolicyWalk
 
 
@@ -45,7 +46,14 @@ def test_policywalk_matches_quadrature_posterior():
             cores=1,
             random_seed=3,
             progressbar=False,
-            step=PolicyWalk([model["reward"]], delta=0.25, r_max=4.0),
+            # the native numba Op where it is installed, as BIRL.fit runs PolicyWalk (its
+            # steps on the C backend solve in Python, several times slower)
+            step=PolicyWalk(
+                [model["reward"]],
+                delta=0.25,
+                r_max=4.0,
+                compile_kwargs=pymc_compile_kwargs(),
+            ),
         )
     summary = az.summary(idata, var_names=["reward"])
     z = (summary["mean"].to_numpy() - mean) / summary["mcse_mean"].to_numpy()
