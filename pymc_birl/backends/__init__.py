@@ -198,7 +198,7 @@ def _jax_on_gpu() -> bool:
 # as processes) to nutpie. Measured on 2 cores (benchmarks/bench_backends.py posterior, soft
 # gridworlds, 2 chains of 500 + 1000 draws): 100 states, nutpie with its low-rank mass
 # matrix 31.1 ESS/s against PyMC's 20.5 (medians of 3); 225 states, PyMC's 14.7 against
-# nutpie's 10.3 (low-rank) and 5.7 (diagonal); 400 states, PyMC's 7.8 (median of 3)
+# nutpie's 10.3 (low-rank) and 8.4 (diagonal); 400 states, PyMC's 7.8 (median of 3)
 # against nutpie's 6.2 (diagonal) and 2.9 (low-rank). nutpie took more gradients per draw.
 PYMC_NUTS_MIN_STATES = 200
 
@@ -226,7 +226,7 @@ def default_sampler(n_states: int | None = None) -> str:
 
 
 # Up to this many free dimensions sample() asks nutpie for its low-rank mass matrix (on 225
-# dimensions it gave 10.3 ESS/s against the diagonal one's 5.7, on 400 2.9 against 6.2).
+# dimensions it gave 10.3 ESS/s against the diagonal one's 8.4, on 400 2.9 against 6.2).
 LOW_RANK_MAX_DIM = 300
 
 
