@@ -167,6 +167,11 @@ class BIRL:
                     if n_dim <= LOW_RANK_MAX_DIM:
                         nuts_kwargs.setdefault("low_rank_modified_mass_matrix", True)
                     opts["nuts_sampler_kwargs"] = nuts_kwargs
+                # fresh solver state: the same seed gives the same draws (see
+                # pymc_birl.backends.sample)
+                from pymc_birl.backends import clear_cache
+
+                clear_cache()
                 idata = pm.sample(
                     random_seed=random_seed,
                     progressbar=progressbar,

@@ -268,6 +268,10 @@ def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
     if sampler_kwargs:
         kwargs["nuts_sampler_kwargs"] = sampler_kwargs
     _log.info("pymc_birl.backends.sample: nuts_sampler=%r", sampler)
+    # Fresh solver state, so that a seed gives the same draws: a warm start changes a
+    # solution in its last bits, which a NUTS trajectory amplifies, and nutpie's new threads
+    # can reuse an earlier thread's id and with it that thread's warm starts.
+    clear_cache()
     with model:
         return pm.sample(nuts_sampler=sampler, **kwargs)
 
@@ -322,7 +326,13 @@ def _n_states_of(model) -> int | None:
 
 
 def clear_cache() -> None:
-    """Forget the warm starts of every backend that is loaded (C: this thread's only)."""
+    """Forget the warm starts of every backend that is loaded (C: this thread's only).
+
+    :func:`sample` and ``BIRL.fit`` call it before sampling, so that a seed gives the same
+    draws; call it before ``pm.sample`` or ``nutpie.sample`` for the same. A warm start
+    changes a solution in its last bits (every solution is exact to about ``1e-12``), and a
+    NUTS trajectory amplifies such differences.
+    """
     from pymc_birl import op
 
     op.clear_cache()

@@ -83,6 +83,24 @@ def test_nutpie_chains_as_threads_are_isolated():
         np.testing.assert_allclose(grads[i], g, rtol=1e-8, atol=1e-8)
 
 
+def test_nutpie_draws_repeat_with_the_same_seed():
+    """Two runs with one seed in one process give the same draws: backends.sample starts
+    from fresh solver state (nutpie's new threads could otherwise reuse an earlier
+    thread's id, and its warm starts, which change solutions in their last bits)."""
+    pytest.importorskip("nutpie")
+    from pymc_birl import backends
+
+    _mdp, model = _model(10, "soft")
+    runs = [
+        backends.sample(
+            model, nuts_sampler="nutpie", draws=100, tune=150, chains=2, random_seed=3,
+            progressbar=False,
+        ).posterior["reward"].values
+        for _ in range(2)
+    ]  # fmt: skip
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
 # ---------------------------------------------------------------------- posterior agreement
 @pytest.fixture(scope="module")
 def tiny_reference():
