@@ -559,7 +559,7 @@ def main() -> None:
     parser.add_argument("--discounts", type=float, nargs="+", default=[0.95, 0.99])
     parser.add_argument("--backends", nargs="+", default=["c", "numba", "jax"])
     parser.add_argument(
-        "--jax-max-states", type=int, default=10_000, help="skip JAX above this many states"
+        "--jax-max-states", type=int, default=1600, help="skip JAX above this many states"
     )
     parser.add_argument(
         "--samplers",
