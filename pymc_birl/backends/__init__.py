@@ -197,9 +197,10 @@ def _jax_on_gpu() -> bool:
 # From this many states on, default_sampler() prefers PyMC's NUTS compiled by numba (chains
 # as processes) to nutpie. Measured on 2 cores (benchmarks/bench_backends.py posterior, soft
 # gridworlds, 2 chains of 500 + 1000 draws): 100 states, nutpie with its low-rank mass
-# matrix 31.1 ESS/s against PyMC's 20.5 (medians of 3); 225 states, PyMC's 14.7 against
-# nutpie's 10.3 (low-rank) and 8.4 (diagonal); 400 states, PyMC's 7.8 (median of 3)
-# against nutpie's 6.2 (diagonal) and 2.9 (low-rank). nutpie took more gradients per draw.
+# matrix 31.1 ESS/s (before nutpie's threads ran in parallel) against PyMC's 20.5 (medians
+# of 3); 225 states, PyMC's 14.7 against nutpie's 10.3 (low-rank) and 8.4 (diagonal); 400
+# states, PyMC's 7.8 (median of 3) against nutpie's 6.2 (diagonal) and 2.9 (low-rank).
+# nutpie took more gradients per draw.
 PYMC_NUTS_MIN_STATES = 200
 
 
