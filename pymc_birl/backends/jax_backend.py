@@ -57,6 +57,7 @@ SOFT_TOL = 1e-13
 GMRES_RESTART = 50
 GMRES_MAXITER = 40
 GMRES_RTOL = 1e-12
+NEWTON_LOOSEST_RTOL = 1e-2
 
 _REGISTERED = False
 
@@ -129,7 +130,7 @@ def _dense_from_mdp(mdp) -> _Dense:
 
 
 # ---------------------------------------------------------------------- linear solves
-def _solve(dyn, pi, gamma, b, x0, transpose):
+def _solve(dyn, pi, gamma, b, x0, transpose, tol=GMRES_RTOL):
     """``(I - gamma P_pi) x = b`` or its transpose, for the policy ``pi`` (S, A)."""
     n = b.shape[0]
     if isinstance(dyn, _Dense):
@@ -151,7 +152,7 @@ def _solve(dyn, pi, gamma, b, x0, transpose):
         matvec,
         b,
         x0=x0,
-        tol=GMRES_RTOL,
+        tol=tol,
         atol=0.0,
         restart=GMRES_RESTART,
         maxiter=GMRES_MAXITER,
@@ -210,7 +211,10 @@ def _soft_solve(dyn, reward, gamma, beta):
     def body(state):
         v, q, v_new, res, _done, it = state
         pi = jax.nn.softmax(beta * q, axis=1)
-        delta = _solve(dyn, pi, gamma, v_new - v, jnp.zeros_like(v), False)
+        # inexact Newton: far from the fixed point a loose solve moves v as far as an exact
+        # one; the relative accuracy sqrt(residual) keeps the convergence superlinear
+        tol = jnp.clip(jnp.sqrt(res), GMRES_RTOL, NEWTON_LOOSEST_RTOL)
+        delta = _solve(dyn, pi, gamma, v_new - v, jnp.zeros_like(v), False, tol)
         v = v + delta
         q = reward + gamma * dyn.next_values(v)
         v_new2 = _soft_values(q, beta)
