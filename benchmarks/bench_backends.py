@@ -380,7 +380,14 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         sampling = time.perf_counter() - start
         return idata, compile_s + sampling, sampling, compile_s
     if sampler in ("numpyro", "blackjax"):
-        kwargs = {"chain_method": "vectorized"} if sampler == "numpyro" else {}
+        # the chain method pymc_birl.backends.sample gives (chains as pmap over CPU devices
+        # where there are enough, vectorised otherwise): on two cores numpyro's vectorised
+        # chains took 4.7x blackjax's parallel ones (10x10: 286 against 60 s of sampling)
+        from pymc_birl.backends import default_chain_method
+
+        method = default_chain_method(sampler, chains)
+        kwargs = {"chain_method": method} if method else {}
+        print(f"{sampler}: chain_method {method or 'parallel'}", flush=True)
 
         def run(d, t):
             start = time.perf_counter()

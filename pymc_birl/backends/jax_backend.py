@@ -18,6 +18,11 @@ Forward
       ``segment_sum`` over its nonzeros, and evaluations by Jacobi-preconditioned restarted
       GMRES (``jax.scipy.sparse.linalg.gmres``), warm-started from the previous iterate.
       JAX has no sparse direct solver. Memory is linear in the number of transitions.
+      Newton's steps are solved inexactly, to a relative accuracy of ``sqrt(residual)``
+      (at most ``1e-2``, at least ``1e-12``): the fixed-point test decides convergence, so
+      Q is as accurate as with exact steps, at 2.5x less cost at 400 states (soft, gamma
+      0.9: 4.5 against 11.3 ms per gradient on a CPU). Policy evaluations of the hard
+      operator and the adjoint are solved to ``1e-12``.
 
     Pure JAX keeps no state between calls, so unlike the numba and C backends every call
     starts cold (from the greedy policy of the reward, or zero values).
