@@ -382,7 +382,7 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
     if sampler in ("numpyro", "blackjax"):
         # the chain method pymc_birl.backends.sample gives (chains as pmap over CPU devices
         # where there are enough, vectorised otherwise): on two cores numpyro's vectorised
-        # chains took 4.7x blackjax's parallel ones (10x10: 286 against 60 s of sampling)
+        # chains took 4.6x its parallel ones (10x10, seed 0: 286 against 62 s of sampling)
         from pymc_birl.backends import default_chain_method
 
         method = default_chain_method(sampler, chains)
