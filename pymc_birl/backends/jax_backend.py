@@ -16,7 +16,8 @@ Forward
       ``jnp.linalg.solve`` (an LU);
     - sparse (larger ``S``): mat-vecs with the sparse continuation matrix by
       ``segment_sum`` over its nonzeros, and evaluations by Jacobi-preconditioned restarted
-      GMRES (``jax.scipy.sparse.linalg.gmres``), warm-started from the previous iterate.
+      GMRES (``jax.scipy.sparse.linalg.gmres``), started from the previous values for
+      policy iteration's evaluations and from zero for a Newton step's correction.
       JAX has no sparse direct solver. Memory is linear in the number of transitions.
       Newton's steps are solved inexactly, to a relative accuracy of ``sqrt(residual)``
       (at most ``1e-2``, at least ``1e-12``): the fixed-point test decides convergence, so
