@@ -62,7 +62,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import pymc_birl.backends  # noqa: E402,F401  (registers the numba/JAX implementations)
+import pymc_birl.ops.backends  # noqa: E402,F401  (registers the numba/JAX implementations)
 from pymc_birl import build_birl_model, envs, simulate_demonstrations  # noqa: E402
 
 # ---------------------------------------------------------------------- problems
@@ -112,7 +112,7 @@ def native_sweep_time(mdp, repeat: int = 20) -> float:
     """Seconds of one native (numba) CSR sweep ``T @ v``, best of ``repeat``."""
     import scipy.sparse as sp
 
-    from pymc_birl.backends import _numba_kernels as K
+    from pymc_birl.ops.backends import _numba_kernels as K
 
     t = sp.csr_matrix(mdp.continuation_matrix)
     indptr = t.indptr.astype(np.int64)
@@ -151,7 +151,7 @@ def _evaluator(model, backend: str):
         )
 
         def clear():
-            pymc_birl.backends.clear_cache()
+            pymc_birl.ops.backends.clear_cache()
 
         return (lambda x: fn(x)), clear
     if backend == "jax":
@@ -339,7 +339,7 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         # BIRL.fit runs them: the baseline gets the same fast solver (PolicyWalk measured
         # 2.4-5x faster per step than with the C backend's Python-level solve)
         from pymc_birl import PolicyWalk
-        from pymc_birl.backends import pymc_compile_kwargs
+        from pymc_birl.inference.sampling import pymc_compile_kwargs
 
         compile_kwargs = pymc_compile_kwargs()
         start = time.perf_counter()
@@ -380,10 +380,10 @@ def _sample(model, sampler: str, draws: int, tune: int, chains: int, seed: int):
         sampling = time.perf_counter() - start
         return idata, compile_s + sampling, sampling, compile_s
     if sampler in ("numpyro", "blackjax"):
-        # the chain method pymc_birl.backends.sample gives (chains as pmap over CPU devices
+        # the chain method pymc_birl.inference.sample gives (chains as pmap over CPU devices
         # where there are enough, vectorised otherwise): on two cores numpyro's vectorised
         # chains took 4.6x its parallel ones (10x10, seed 0: 286 against 62 s of sampling)
-        from pymc_birl.backends import default_chain_method
+        from pymc_birl.inference.sampling import default_chain_method
 
         method = default_chain_method(sampler, chains)
         kwargs = {"chain_method": method} if method else {}

@@ -5,7 +5,8 @@ Usage: ``python benchmarks/bench_cvar.py [JSON_PATH] [--sizes 1000 5000 10000] [
 
 For each size it builds a slippery gridworld of about that many states (sparse transitions,
 discount 0.95, uniform start), draws ``--draws`` random state rewards around a random mean
-(``R_k = m + e_k``, all standard normal), and times :func:`pymc_birl.policy.cvar_policy` with
+(``R_k = m + e_k``, all standard normal), and times :func:`pymc_birl.analysis.policy.cvar_policy`
+with
 ``alpha = 0.95`` and ``lam = 0.5``: the median over ``--repeat`` runs of the wall time of the
 whole call, with the LP build and HiGHS solve times it reports. Sizes up to
 ``--full-lp-up-to`` are also solved as one LP with every draw constraint
@@ -26,7 +27,7 @@ import _common
 import numpy as np
 
 from pymc_birl import envs
-from pymc_birl.policy import cvar_policy
+from pymc_birl.analysis.policy import cvar_policy
 
 _GRIDS = {1000: (25, 40), 2000: (40, 50), 5000: (50, 100), 10000: (100, 100)}
 _BROIL_REPORTED = {1000: 4.4, 5000: 301.0}

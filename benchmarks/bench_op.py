@@ -17,7 +17,7 @@ import _common
 import numpy as np
 
 from pymc_birl import build_birl_model, envs, simulate_demonstrations
-from pymc_birl.op import clear_cache
+from pymc_birl.ops.q_star_op import clear_cache
 
 
 def bench(side: int, discount: float, *, repeat: int, seed: int = 0) -> dict:

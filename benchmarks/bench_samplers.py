@@ -27,7 +27,7 @@ import numpy as np
 import pymc as pm
 
 from pymc_birl import build_birl_model, envs, simulate_demonstrations
-from pymc_birl.samplers import PolicyWalk
+from pymc_birl.inference import PolicyWalk
 
 PAPER_SECONDS_PER_ESS = {  # Bajgar et al. 2024, their machine
     3: {"valuewalk": 0.27, "policywalk": 0.86},

@@ -177,8 +177,8 @@ def _process_docstring(app, what, name, obj, options, lines) -> None:
 
 
 def _resolve_alias(app, env, node, contnode):
-    """A reference to a re-exported name (``pymc_birl.op.q_star``, or ``q_star`` inside
-    :mod:`pymc_birl.op`) resolves to the page of the name it is documented under."""
+    """A reference to a re-exported name (``pymc_birl.ops.q_star_op.q_star``, or ``q_star`` inside
+    :mod:`pymc_birl.ops.q_star_op`) resolves to the page of the name it is documented under."""
     if node.get("refdomain") != "py":
         return None
     aliases = {

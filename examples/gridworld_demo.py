@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pymc_birl import envs, simulate_demonstrations
-from pymc_birl.planning import boltzmann_policy, policy_iteration
+from pymc_birl.mdp.planning import boltzmann_policy, policy_iteration
 
 ARROWS = {"up": "^", "down": "v", "left": "<", "right": ">"}
 

@@ -38,7 +38,7 @@ def run_demo(
     import pymc as pm
 
     from pymc_birl import build_birl_model, envs, simulate_demonstrations
-    from pymc_birl.planning import greedy_policy, policy_iteration
+    from pymc_birl.mdp.planning import greedy_policy, policy_iteration
 
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -96,7 +96,7 @@ def _write_plots(idata, mdp, demos, out: Path) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pymc_birl.plots import plot_policy, plot_reward_map
+    from pymc_birl.analysis.plots import plot_policy, plot_reward_map
 
     fig, _ = plot_reward_map(idata, mdp, demonstrations=demos)
     reward_png = out / "reward_map.png"

@@ -13,10 +13,10 @@ import numpy as np
 import pymc as pm
 import xarray as xr
 
-from pymc_birl.backends import pymc_compile_kwargs
-from pymc_birl.demonstrations import Demonstrations
+from pymc_birl.inference.sampling import pymc_compile_kwargs
 from pymc_birl.mdp import TabularMDP
-from pymc_birl.model import build_birl_model
+from pymc_birl.mdp.demonstrations import Demonstrations
+from pymc_birl.model.build import build_birl_model
 
 __all__ = ["BIRL", "FIT_METHODS"]
 
@@ -97,17 +97,17 @@ class BIRL:
             One of ``"auto"``, ``"nuts"``, ``"nutpie"``, ``"numpyro"``, ``"blackjax"``,
             ``"metropolis"``, ``"policywalk"``, ``"advi"``, ``"map"``.
             ``"auto"`` (default): the fastest NUTS installed, from
-            :func:`pymc_birl.backends.default_sampler` (nutpie if installed; PyMC's NUTS on
-            numba from :data:`pymc_birl.backends.PYMC_NUTS_MIN_STATES` states on; numpyro on
+            :func:`pymc_birl.inference.default_sampler` (nutpie if installed; PyMC's NUTS on
+            numba from :data:`pymc_birl.inference.PYMC_NUTS_MIN_STATES` states on; numpyro on
             a GPU for large MDPs); the method chosen is stored in
             ``idata.posterior.attrs["birl_fit_method"]`` and in ``fit_method``.
             ``"nuts"``: PyMC's NUTS, compiled by numba when it is installed
-            (``compile_kwargs`` from :func:`pymc_birl.backends.pymc_compile_kwargs`: the
+            (``compile_kwargs`` from :func:`pymc_birl.inference.pymc_compile_kwargs`: the
             native Op, several times faster than the C backend);
             ``"nutpie"``/``"numpyro"``/``"blackjax"``: the external NUTS samplers
             (``pm.sample(nuts_sampler=...)``; nutpie gets its low-rank mass matrix,
             ``low_rank_modified_mass_matrix=True``, up to
-            :data:`pymc_birl.backends.LOW_RANK_MAX_DIM` dimensions unless
+            :data:`pymc_birl.inference.LOW_RANK_MAX_DIM` dimensions unless
             ``nuts_sampler_kwargs`` says otherwise); ``"metropolis"``: PyMC's Metropolis,
             compiled the same way; ``"policywalk"``: :class:`pymc_birl.PolicyWalk` (options
             ``delta`` and ``r_max``; default ``r_max = 3 * prior_scale``,
@@ -123,7 +123,7 @@ class BIRL:
         if method not in FIT_METHODS:
             raise ValueError(f"unknown method {method!r}; valid methods are {list(FIT_METHODS)}")
         if method == "auto":
-            from pymc_birl.backends import default_sampler
+            from pymc_birl.inference.sampling import default_sampler
 
             chosen = default_sampler(self.mdp.n_states)
             method = "nuts" if chosen == "pymc" else chosen
@@ -136,7 +136,7 @@ class BIRL:
                     # PyMC's NUTS on the native numba Op (several times faster per gradient)
                     opts["compile_kwargs"] = pymc_compile_kwargs(opts.get("compile_kwargs"))
                 if method in ("numpyro", "blackjax"):
-                    from pymc_birl.backends import default_chain_method
+                    from pymc_birl.inference.sampling import default_chain_method
 
                     chain_method = default_chain_method(method, opts.get("chains"))
                     if chain_method is not None:
@@ -160,7 +160,7 @@ class BIRL:
                     idata_kwargs = None
                     # the low-rank mass matrix: 3-4x the ESS/s of the diagonal one on 5x5
                     # and 10x10 gridworlds (benchmarks/bench_backends.py posterior)
-                    from pymc_birl.backends import LOW_RANK_MAX_DIM
+                    from pymc_birl.inference.sampling import LOW_RANK_MAX_DIM
 
                     nuts_kwargs = dict(opts.pop("nuts_sampler_kwargs", None) or {})
                     n_dim = sum(int(np.size(v)) for v in self.model.initial_point().values())
@@ -168,8 +168,8 @@ class BIRL:
                         nuts_kwargs.setdefault("low_rank_modified_mass_matrix", True)
                     opts["nuts_sampler_kwargs"] = nuts_kwargs
                 # fresh solver state: the same seed gives the same draws (see
-                # pymc_birl.backends.sample)
-                from pymc_birl.backends import clear_cache
+                # pymc_birl.inference.sample)
+                from pymc_birl.ops.backends import clear_cache
 
                 clear_cache()
                 idata = pm.sample(
@@ -212,7 +212,7 @@ class BIRL:
         return {k: list(v) for k, v in self.model.coords.items() if v is not None}
 
     def _policywalk_step(self, opts: dict):
-        from pymc_birl.samplers import PolicyWalk
+        from pymc_birl.inference import PolicyWalk
 
         scale = float(self.model_options.get("prior_scale", 1.0))
         r_max = float(opts.pop("r_max", 3.0 * scale))
@@ -256,9 +256,9 @@ class BIRL:
     def policy(self, kind: str = "mean", **kwargs: Any):
         """A policy from the posterior: ``"mean"``, ``"bayes"`` or ``"cvar"``.
 
-        See :func:`pymc_birl.policy.mean_reward_policy`,
-        :func:`~pymc_birl.policy.bayes_optimal_policy` and
-        :func:`~pymc_birl.policy.cvar_policy` (which takes ``alpha`` and ``lam``).
+        See :func:`pymc_birl.analysis.policy.mean_reward_policy`,
+        :func:`~pymc_birl.analysis.policy.bayes_optimal_policy` and
+        :func:`~pymc_birl.analysis.policy.cvar_policy` (which takes ``alpha`` and ``lam``).
         """
         kinds = {
             "mean": "mean_reward_policy",
@@ -268,7 +268,7 @@ class BIRL:
         if kind not in kinds:
             raise ValueError(f"unknown policy kind {kind!r}; valid kinds are {list(kinds)}")
         idata = self._require_fit()
-        from pymc_birl import policy as _policy
+        from pymc_birl.analysis import policy as _policy
 
         return getattr(_policy, kinds[kind])(idata, self.mdp, **kwargs)
 

@@ -120,8 +120,8 @@ def test_fit_with_external_nuts_samplers(problem, method):
 
 
 def test_auto_method_uses_the_default_sampler(problem, monkeypatch):
-    """method="auto" asks pymc_birl.backends.default_sampler and records its choice."""
-    import pymc_birl.backends as backends
+    """method="auto" asks pymc_birl.inference.default_sampler and records its choice."""
+    import pymc_birl.ops.backends as backends
 
     mdp, demos = problem
     monkeypatch.setattr(backends, "default_sampler", lambda n_states=None: "pymc")

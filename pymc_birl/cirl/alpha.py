@@ -41,7 +41,7 @@ from pymc_birl.cirl.belief import update_belief
 from pymc_birl.cirl.game import CIRLGame
 from pymc_birl.cirl.pruning import prune_vectors
 from pymc_birl.cirl.reductions import check_human_policy
-from pymc_birl.planning import boltzmann_policy
+from pymc_birl.mdp.planning import boltzmann_policy
 
 __all__ = [
     "AlphaSet",

@@ -8,7 +8,7 @@ The human's action likelihood comes from her action values ``q[a_H, theta]`` (fo
 the bracketed term of the modified Bellman update): a rational human takes an argmax (ties
 split evenly), a Boltzmann-rational human with inverse temperature ``beta`` takes ``a_H`` with
 probability ``∝ exp(beta q[a_H, theta])``. Both come from
-:func:`pymc_birl.planning.boltzmann_policy`.
+:func:`pymc_birl.mdp.planning.boltzmann_policy`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from pymc_birl.planning import boltzmann_policy
+from pymc_birl.mdp.planning import boltzmann_policy
 
 __all__ = ["human_action_likelihood", "update_belief", "belief_update_from_values"]
 

@@ -25,7 +25,7 @@ import numpy as np
 from pymc_birl.cirl.alpha import CIRLSolution
 from pymc_birl.cirl.game import CIRLGame
 from pymc_birl.cirl.reductions import check_human_policy
-from pymc_birl.planning import boltzmann_policy
+from pymc_birl.mdp.planning import boltzmann_policy
 
 __all__ = [
     "GameTree",

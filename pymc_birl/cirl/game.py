@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from pymc_birl.mdp import _frozen
+from pymc_birl.mdp.tabular import read_only_copy
 
 __all__ = ["CIRLGame", "discretize_prior", "random_game", "HUMAN", "ROBOT", "END"]
 
@@ -113,10 +113,10 @@ class CIRLGame:
             idx = tuple(int(i) for i in np.argwhere(~np.isfinite(r))[0])
             raise ValueError(f"rewards has a non-finite entry at (s, a_H, a_R, theta) = {idx}")
         n_k = r.shape[3]
-        self._t = _frozen(t)
-        self._r = _frozen(r)
-        self._prior = _frozen(_check_distribution(prior, n_k, "prior"))
-        self._thetas = _frozen(_check_thetas(thetas, n_k))
+        self._t = read_only_copy(t)
+        self._r = read_only_copy(r)
+        self._prior = read_only_copy(_check_distribution(prior, n_k, "prior"))
+        self._thetas = read_only_copy(_check_thetas(thetas, n_k))
 
         try:
             discount = float(discount)
@@ -142,10 +142,10 @@ class CIRLGame:
             init[s0] = 1.0
         else:
             init = _check_distribution(initial_state, n_s, "initial_state")
-        self._init = _frozen(init)
+        self._init = read_only_copy(init)
 
-        self._mask_h = _frozen(_check_mask(human_action_mask, n_s, n_h, "human_action_mask"))
-        self._mask_r = _frozen(_check_mask(robot_action_mask, n_s, n_r, "robot_action_mask"))
+        self._mask_h = read_only_copy(_check_mask(human_action_mask, n_s, n_h, "human_action_mask"))
+        self._mask_r = read_only_copy(_check_mask(robot_action_mask, n_s, n_r, "robot_action_mask"))
         self._noop_h = _check_index(human_noop, n_h, "human_noop")
         self._noop_r = _check_index(robot_noop, n_r, "robot_noop")
         if turn is None:
@@ -154,7 +154,7 @@ class CIRLGame:
             turn = np.asarray(turn)
             if turn.shape != (n_s,) or not np.isin(turn, (HUMAN, ROBOT, END)).all():
                 raise ValueError(f"turn must be ({n_s},) codes HUMAN/ROBOT/END (0/1/2)")
-            self._turn = _frozen(turn.astype(np.int64))
+            self._turn = read_only_copy(turn.astype(np.int64))
         self._state_labels = _check_labels(state_labels, n_s, "state_labels")
         self._h_labels = _check_labels(human_action_labels, n_h, "human_action_labels")
         self._r_labels = _check_labels(robot_action_labels, n_r, "robot_action_labels")

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
-from pymc_birl.planning import soft_values
+from pymc_birl.mdp.planning import soft_values
 
 __all__ = [
     "TeachingWorld",

@@ -1,0 +1,9 @@
+"""Layer 4, analysis: what a posterior says (reward draws, policies, metrics, diagnostics, plots).
+
+Works on any posterior (InferenceData, an xarray Dataset or a numpy array of draws), whichever
+sampler produced it; :mod:`pymc_birl.analysis.plots` imports matplotlib and is not loaded here.
+"""
+
+from pymc_birl.analysis import diagnostics, metrics, policy, posterior
+
+__all__ = ["posterior", "policy", "metrics", "diagnostics"]

@@ -1,0 +1,300 @@
+"""Posterior reward draws as plain arrays, and the small helpers every analysis module shares.
+
+The policy, metrics and plotting modules all start from :func:`reward_draws`, which turns
+whatever holds the posterior (an ArviZ ``InferenceData``, an xarray ``Dataset`` or
+``DataArray``, or a numpy array of draws) into one array of shape ``(n_draws, S, A)``: the
+reward of every state-action pair under every posterior draw. Results go back to the user as
+xarray objects whose ``state`` and ``action`` coordinates come from
+:meth:`pymc_birl.TabularMDP.coords`.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from pymc_birl.analysis._checks import check_alpha, check_mdp
+from pymc_birl.mdp import TabularMDP
+from pymc_birl.mdp.planning import state_action_occupancy
+
+__all__ = [
+    "reward_draws",
+    "posterior_mean_reward",
+    "policy_dataarray",
+    "state_dataarray",
+    "start_distribution",
+    "policy_values",
+    "cvar_of_values",
+]
+
+_log = logging.getLogger("pymc_birl")
+
+_SAMPLE_DIMS = ("chain", "draw", "sample")
+_REWARD_DIMS = ("state", "action", "feature")
+
+
+# ---------------------------------------------------------------------- reward draws
+def _posterior_dataarray(posterior: Any, var_name: str) -> xr.DataArray | np.ndarray:
+    """The draws of ``var_name`` as a DataArray (or the array itself for numpy input)."""
+    if isinstance(posterior, xr.DataArray):
+        return posterior
+    if isinstance(posterior, xr.Dataset):
+        if var_name not in posterior.data_vars:
+            raise KeyError(
+                f"posterior: the Dataset has no variable {var_name!r} (var_name); it has "
+                f"{sorted(map(str, posterior.data_vars))}"
+            )
+        return posterior[var_name]
+    groups = getattr(posterior, "groups", None)
+    if callable(groups):  # an arviz.InferenceData
+        if "posterior" not in groups():
+            raise ValueError(
+                f"posterior: the InferenceData has no 'posterior' group (groups: {groups()})"
+            )
+        return _posterior_dataarray(posterior.posterior, var_name)
+    if isinstance(posterior, np.ndarray | list | tuple):
+        try:
+            return np.asarray(posterior, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError("posterior: a list or array of draws must be numeric") from None
+    raise TypeError(
+        "posterior must be an arviz.InferenceData, an xarray Dataset or DataArray, or a numpy "
+        f"array of draws; got {type(posterior).__name__}"
+    )
+
+
+def _flatten_dataarray(da: xr.DataArray) -> tuple[np.ndarray, tuple[str, ...] | None]:
+    """Stack the sample dims of ``da`` into one leading axis; return the reward dims too."""
+    sample = [d for d in da.dims if d in _SAMPLE_DIMS]
+    if not sample:
+        if da.ndim < 2:
+            raise ValueError(
+                f"posterior: the reward draws need a sample dim and a reward dim; got dims "
+                f"{da.dims}"
+            )
+        sample = [da.dims[0]]
+    rest = [d for d in da.dims if d not in sample]
+    named = all(d in _REWARD_DIMS for d in rest)
+    if named:
+        order = [d for d in _REWARD_DIMS if d in rest]
+        rest = order
+    values = np.asarray(da.transpose(*sample, *rest).values, dtype=float)
+    n = int(np.prod([da.sizes[d] for d in sample]))
+    return values.reshape(n, *values.shape[len(sample) :]), tuple(rest) if named else None
+
+
+def _thin_index(n: int, max_draws: int | None, rng: Any) -> np.ndarray | None:
+    if max_draws is None:
+        return None
+    if isinstance(max_draws, bool) or not isinstance(max_draws, int | np.integer):
+        raise TypeError(f"max_draws must be a positive integer or None, got {max_draws!r}")
+    if max_draws < 1:
+        raise ValueError(f"max_draws must be a positive integer, got {max_draws}")
+    if n <= max_draws:
+        return None
+    if rng is None:
+        return np.unique(np.round(np.linspace(0, n - 1, int(max_draws))).astype(np.int64))
+    rng = np.random.default_rng(rng)
+    return np.sort(rng.choice(n, size=int(max_draws), replace=False))
+
+
+def reward_draws(
+    posterior: Any,
+    mdp: TabularMDP,
+    *,
+    var_name: str = "reward",
+    max_draws: int | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> np.ndarray:
+    """The posterior reward draws as one array of shape ``(n_draws, S, A)``.
+
+    Parameters
+    ----------
+    posterior : InferenceData, xarray.Dataset, xarray.DataArray or array_like
+        Where the draws live. For ``InferenceData`` and ``Dataset`` the variable
+        ``var_name`` of the posterior is used. A ``DataArray`` may have the sample dims
+        ``chain`` and ``draw`` (or ``sample``, as from :func:`arviz.extract`); without them its
+        first dim is the sample dim. The remaining dims say what the draws are:
+        ``("state",)`` state rewards, ``("state", "action")`` state-action rewards,
+        ``("feature",)`` weights of ``mdp.feature_matrix``. Unnamed dims (and numpy arrays
+        ``(n, S)``, ``(n, S, A)`` or ``(n, F)``) are read by shape, as
+        :func:`pymc_birl.mdp.planning.reward_matrix` reads a single reward: a length that equals
+        ``S`` is a state reward even when ``F == S``.
+    mdp : TabularMDP
+    var_name : str
+        Name of the reward variable in the posterior.
+    max_draws : int, optional
+        Keep at most this many draws, evenly spaced over the flattened ``(chain, draw)``
+        sequence (or, when ``rng`` is given, a random subset without replacement, in order).
+    rng : numpy Generator or seed, optional
+        Only used to pick a random subset when ``max_draws`` thins the draws.
+
+    Returns
+    -------
+    ndarray of shape (n_draws, S, A)
+        Draw ``k`` is ``posterior[var_name]`` at flattened sample ``k`` (chains one after the
+        other), turned into a state-action reward; a state reward is repeated over actions
+        and feature weights ``w`` become ``feature_matrix @ w``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import envs
+    >>> from pymc_birl.analysis.posterior import reward_draws
+    >>> mdp = envs.chain(3)
+    >>> draws = reward_draws(np.arange(12.0).reshape(4, 3), mdp, max_draws=2)
+    >>> draws.shape
+    (2, 3, 2)
+    >>> draws[1, :, 0].tolist()  # the last draw, repeated over the two actions
+    [9.0, 10.0, 11.0]
+    """
+    mdp = check_mdp(mdp)
+    data = _posterior_dataarray(posterior, var_name)
+    if isinstance(data, xr.DataArray):
+        values, dims = _flatten_dataarray(data)
+    else:
+        if data.ndim not in (2, 3):
+            raise ValueError(
+                "posterior: a numpy array of draws must have shape (n, S), (n, S, A) or "
+                f"(n, F); got {data.shape}"
+            )
+        values, dims = data, None
+    if values.shape[0] == 0:
+        raise ValueError("posterior: there are no draws")
+    index = _thin_index(values.shape[0], max_draws, rng)
+    if index is not None:
+        values = values[index]
+    out = _to_state_action(values, dims, mdp)
+    if not np.all(np.isfinite(out)):
+        raise ValueError("posterior: the reward draws contain non-finite values")
+    return out
+
+
+def _to_state_action(values: np.ndarray, dims: tuple[str, ...] | None, mdp: TabularMDP):
+    n_s, n_a = mdp.n_states, mdp.n_actions
+    event = values.shape[1:]
+    is_feature = dims == ("feature",) or (
+        dims is None
+        and len(event) == 1
+        and event[0] != n_s
+        and mdp.feature_matrix is not None
+        and event[0] == mdp.n_features
+    )
+    if is_feature:
+        phi = mdp.feature_matrix
+        if phi is None:
+            raise ValueError("posterior: the draws are feature weights but the MDP has no features")
+        if event != (phi.shape[-1],):
+            raise ValueError(
+                f"posterior: feature-weight draws have {event} weights but feature_matrix has "
+                f"{phi.shape[-1]} features"
+            )
+        if phi.ndim == 2:
+            r = values @ phi.T
+            return np.ascontiguousarray(np.repeat(r[:, :, None], n_a, axis=2))
+        return np.ascontiguousarray(np.einsum("saf,nf->nsa", phi, values))
+    if event == (n_s,) and dims in (None, ("state",)):
+        return np.ascontiguousarray(np.repeat(values[:, :, None], n_a, axis=2))
+    if event == (n_s, n_a) and dims in (None, ("state", "action")):
+        return np.ascontiguousarray(values)
+    feat = f", ({mdp.n_features},) feature weights" if mdp.n_features else ""
+    named = f" with dims {dims}" if dims else ""
+    raise ValueError(
+        f"posterior: each reward draw must have shape ({n_s},) state rewards, "
+        f"({n_s}, {n_a}) state-action rewards{feat}; got {event}{named}"
+    )
+
+
+def posterior_mean_reward(
+    posterior: Any, mdp: TabularMDP, *, var_name: str = "reward"
+) -> np.ndarray:
+    """The posterior mean of the state-action reward, shape ``(S, A)``.
+
+    For feature weights this is ``feature_matrix @ E[w]``, the same thing by linearity.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import envs
+    >>> from pymc_birl.analysis.posterior import posterior_mean_reward
+    >>> posterior_mean_reward(np.array([[0.0, 2.0], [2.0, 4.0]]), envs.chain(2))[:, 0].tolist()
+    [1.0, 3.0]
+    """
+    return reward_draws(posterior, mdp, var_name=var_name).mean(axis=0)
+
+
+# ---------------------------------------------------------------------- policies and xarray
+def policy_dataarray(
+    probs: np.ndarray, mdp: TabularMDP, *, name: str = "policy", attrs: dict | None = None
+) -> xr.DataArray:
+    """Wrap ``(S, A)`` action probabilities as a DataArray with dims ``("state", "action")``."""
+    coords = mdp.coords()
+    return xr.DataArray(
+        np.asarray(probs, dtype=float),
+        dims=("state", "action"),
+        coords={"state": coords["state"], "action": coords["action"]},
+        name=name,
+        attrs=dict(attrs or {}),
+    )
+
+
+def state_dataarray(
+    values: np.ndarray, mdp: TabularMDP, *, name: str, attrs: dict | None = None
+) -> xr.DataArray:
+    """Wrap an ``(S,)`` array as a DataArray with dim ``state``."""
+    return xr.DataArray(
+        np.asarray(values, dtype=float),
+        dims=("state",),
+        coords={"state": mdp.coords()["state"]},
+        name=name,
+        attrs=dict(attrs or {}),
+    )
+
+
+def start_distribution(mdp: TabularMDP, initial_state_dist: Any = None) -> np.ndarray:
+    """``initial_state_dist`` checked against ``mdp``, or the MDP's own start distribution."""
+    if initial_state_dist is None:
+        return np.asarray(mdp.initial_state_dist, dtype=float)
+    mu = np.asarray(initial_state_dist, dtype=float)
+    if mu.shape != (mdp.n_states,):
+        raise ValueError(f"initial_state_dist must have shape ({mdp.n_states},), got {mu.shape}")
+    if not np.all(np.isfinite(mu)) or np.any(mu < 0) or abs(mu.sum() - 1.0) > 1e-8:
+        raise ValueError("initial_state_dist must be non-negative and sum to 1")
+    return mu
+
+
+# ---------------------------------------------------------------------- values over draws
+def policy_values(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray):
+    """``mu @ V^pi_{R_k}`` for every draw ``R_k`` of ``draws`` (n, S, A): one linear solve."""
+    u = state_action_occupancy(mdp, pi, initial_state_dist=mu)
+    return draws.reshape(draws.shape[0], -1) @ u.ravel()
+
+
+def cvar_of_values(values: Any, alpha: float) -> float:
+    """``CVaR_alpha`` of equally weighted values: the mean of their worst ``1 - alpha`` fraction.
+
+    ``CVaR_alpha[X] = max_sigma (sigma - E[(sigma - X)_+] / (1 - alpha))``, which for ``n``
+    equally likely values is the mean of the ``m = (1 - alpha) n`` smallest, the last one
+    counted with its fractional weight when ``m`` is not an integer. ``alpha = 0`` gives the
+    mean, ``alpha -> 1`` the minimum.
+
+    Examples
+    --------
+    >>> from pymc_birl.analysis.posterior import cvar_of_values
+    >>> cvar_of_values([4.0, 1.0, 3.0, 2.0], 0.5)  # mean of the worst two
+    1.5
+    >>> cvar_of_values([4.0, 1.0, 3.0, 2.0], 0.0)
+    2.5
+    """
+    alpha = check_alpha(alpha)
+    y = np.sort(np.asarray(values, dtype=float).ravel())
+    n = y.size
+    if n == 0:
+        raise ValueError("cvar_of_values: no values")
+    m = (1.0 - alpha) * n
+    j = max(1, int(np.ceil(m - 1e-9)))
+    head = y[: j - 1].sum()
+    return float((head + (m - (j - 1)) * y[j - 1]) / m)

@@ -1,0 +1,222 @@
+"""PolicyWalk (Ramachandran & Amir, 2007) as a PyMC step method."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pymc as pm
+import pytensor
+from pymc.blocking import RaveledVars
+from pymc.pytensorf import join_nonshared_inputs, make_shared_replacements
+from pymc.step_methods.arraystep import ArrayStepShared
+from pymc.step_methods.compound import Competence, StepMethodState
+from pymc.step_methods.state import dataclass_state
+from pymc.util import get_value_vars_from_user_vars
+
+from pymc_birl.ops import q_star_op as _op
+
+__all__ = ["PolicyWalk"]
+
+
+@dataclass_state
+class PolicyWalkState(StepMethodState):
+    index: np.ndarray
+    current_logp: float
+    n_steps: int
+    n_accepted: int
+
+
+class PolicyWalk(ArrayStepShared):
+    """Grid-walk Metropolis-Hastings over the reward, as in Ramachandran & Amir (2007).
+
+    The reward lives on the grid of step ``delta`` inside the box ``[-r_max, r_max]^n``,
+    at the cell centres ``-r_max + delta (k + 1/2)``, ``k = 0 .. 2 r_max / delta - 1`` (centres
+    keep every point strictly inside the box, where the uniform prior's transform is finite).
+    Each step proposes one of the ``2n`` grid neighbours uniformly at random. The proposal's
+    Q-values are computed by policy iteration started from the *current* reward's policy: the
+    current policy is evaluated under the proposal's reward and iterated only if it is not
+    optimal for that reward (the optimality test always uses the proposal's Q). The proposal
+    is accepted with probability ``min(1, p(R' | D) / p(R | D))``, the ratio of posterior
+    densities (computed as ``exp`` of the difference of log densities). A rejected proposal
+    repeats the current state in the trace.
+
+    A proposal that leaves the box is rejected (the chain stays where it is). This keeps the
+    proposal symmetric, ``q(R -> R') = 1 / (2n)`` for every pair of neighbours inside the box,
+    so the chain is reversible with respect to the posterior restricted to the grid.
+
+    Parameters
+    ----------
+    vars : list
+        The reward variable (its value variable is also accepted); exactly one.
+    delta : float
+        Grid step.
+    r_max : float
+        Half-width of the box; ``2 r_max / delta`` must be an integer.
+    model : pm.Model, optional
+
+    Notes
+    -----
+    Works with any prior (the Metropolis-Hastings ratio includes it); the grid restriction is
+    the algorithm's own. Other free variables of the model (``beta``) may be sampled by
+    another step method in a compound step. Sampler statistics: ``accept`` (acceptance
+    probability of the step), ``accepted``, ``pi_iterations`` (policy-evaluation rounds of
+    the proposal's solve; 1 means the current policy stayed optimal), ``policy_changed``.
+
+    Examples
+    --------
+    >>> import numpy as np, pymc as pm
+    >>> from pymc_birl import Demonstrations, build_birl_model, envs
+    >>> from pymc_birl.inference import PolicyWalk
+    >>> mdp = envs.chain(3)
+    >>> model = build_birl_model(mdp, Demonstrations([0, 1], [1, 1]), prior="uniform",
+    ...                          prior_scale=1.0, beta=2.0)
+    >>> with model:
+    ...     idata = pm.sample(50, tune=0, chains=1, step=PolicyWalk([model["reward"]],
+    ...                       delta=0.25, r_max=1.0), progressbar=False,
+    ...                       compute_convergence_checks=False)
+    >>> r = idata.posterior["reward"].values
+    >>> bool(np.allclose((r + 1.0) / 0.25 - 0.5, np.round((r + 1.0) / 0.25 - 0.5)))  # on the grid
+    True
+    """
+
+    name = "policywalk"
+    default_blocked = True
+    stats_dtypes_shapes = {
+        "accept": (np.float64, []),
+        "accepted": (bool, []),
+        "pi_iterations": (np.int64, []),
+        "policy_changed": (bool, []),
+        "logp": (np.float64, []),
+    }
+    _state_class = PolicyWalkState
+
+    def __init__(
+        self,
+        vars: list | None = None,
+        *,
+        delta: float,
+        r_max: float,
+        model: pm.Model | None = None,
+        rng: Any = None,
+        initial_point: dict | None = None,
+        compile_kwargs: dict | None = None,
+    ) -> None:
+        model = pm.modelcontext(model)
+        if initial_point is None:
+            initial_point = model.initial_point()
+        if vars is None:
+            vars = [model["reward"]] if "reward" in model.named_vars else model.value_vars
+        value_vars = get_value_vars_from_user_vars(vars, model)
+        if len(value_vars) != 1:
+            raise ValueError(f"PolicyWalk samples exactly one variable, got {len(value_vars)}")
+        (value_var,) = value_vars
+        delta, r_max = float(delta), float(r_max)
+        if not (delta > 0 and r_max > 0):
+            raise ValueError(f"delta and r_max must be positive, got {delta} and {r_max}")
+        n_cells = 2 * r_max / delta
+        if abs(n_cells - round(n_cells)) > 1e-9 or round(n_cells) < 1:
+            raise ValueError(
+                f"2 * r_max / delta must be a positive integer, got {n_cells:.6g} "
+                f"(r_max={r_max}, delta={delta})"
+            )
+        self.delta, self.r_max, self.n_cells = delta, r_max, int(round(n_cells))
+
+        rv = model.values_to_rvs[value_var]
+        transform = model.rvs_to_transforms.get(rv)
+        r_sym = rv.type()
+        if transform is None:
+            to_value = pytensor.function([r_sym], r_sym)
+            to_reward = to_value
+        else:
+            v_sym = value_var.type()
+            to_value = pytensor.function([r_sym], transform.forward(r_sym, *rv.owner.inputs))
+            to_reward = pytensor.function([v_sym], transform.backward(v_sym, *rv.owner.inputs))
+        self._to_value = to_value
+        self._to_reward = to_reward
+
+        shared = make_shared_replacements(initial_point, [value_var], model)
+        # logp without Jacobians: the density of the untransformed reward, as PolicyWalk's
+        # acceptance ratio needs (other variables' Jacobians are constant within a step).
+        [logp], inarray = join_nonshared_inputs(
+            initial_point, [model.logp(jacobian=False)], [value_var], shared
+        )
+        self._logp = pytensor.function([inarray], logp, **(compile_kwargs or {}))
+        self._logp.trust_input = True
+
+        r0 = np.asarray(to_reward(initial_point[value_var.name]), dtype=float)
+        self._shape = r0.shape
+        self.index = np.clip(np.floor((r0.ravel() + r_max) / delta), 0, self.n_cells - 1).astype(
+            np.int64
+        )
+        self.current_logp = np.nan
+        self.warm: dict | None = None
+        self._last_value: np.ndarray | None = None
+        self._current_policy: np.ndarray | None = None
+        self.n_steps = 0
+        self.n_accepted = 0
+        super().__init__([value_var], shared, blocked=True, rng=rng)
+
+    # ------------------------------------------------------------------ helpers
+    def grid_values(self, index: np.ndarray) -> np.ndarray:
+        """Reward values at grid indices (cell centres)."""
+        return -self.r_max + self.delta * (index + 0.5)
+
+    def _value_of(self, index: np.ndarray) -> np.ndarray:
+        reward = self.grid_values(index).reshape(self._shape)
+        return np.asarray(self._to_value(reward), dtype=float).ravel()
+
+    def _eval(self, index: np.ndarray) -> tuple[float, Any]:
+        logp = float(self._logp(self._value_of(index)))
+        return logp, _op.last_solution()
+
+    # ------------------------------------------------------------------ the step
+    def astep(self, q0: RaveledVars) -> tuple[RaveledVars, list[dict]]:
+        if self._last_value is None or not np.array_equal(q0.data, self._last_value):
+            # A new chain, or someone else moved the reward: snap its value to the grid.
+            r0 = np.asarray(self._to_reward(q0.data.reshape(self._shape)), dtype=float)
+            self.index = np.clip(
+                np.floor((r0.ravel() + self.r_max) / self.delta), 0, self.n_cells - 1
+            ).astype(np.int64)
+            self.current_logp = np.nan
+        if self.shared or not np.isfinite(self.current_logp):
+            # Other variables may have moved since the last step: re-evaluate the current
+            # state (this also resets the warm start to the current reward's policy).
+            self.current_logp, sol = self._eval(self.index)
+            self._current_policy = None if sol is None else sol.policy
+            self.warm = _op.warm_start_state()
+        dim = int(self.rng.integers(self.index.size))
+        step = 1 if self.rng.random() < 0.5 else -1
+        proposal = self.index.copy()
+        proposal[dim] += step
+        stats = {"accept": 0.0, "accepted": False, "pi_iterations": 0, "policy_changed": False}
+        if 0 <= proposal[dim] < self.n_cells:
+            _op.set_warm_start_state(self.warm or {})
+            logp_new, sol = self._eval(proposal)
+            log_ratio = logp_new - self.current_logp
+            accept_prob = float(np.exp(min(0.0, log_ratio))) if np.isfinite(log_ratio) else 0.0
+            stats["accept"] = accept_prob
+            if sol is not None:
+                stats["pi_iterations"] = int(sol.n_iter)
+                stats["policy_changed"] = self._current_policy is not None and not (
+                    np.array_equal(sol.policy, self._current_policy)
+                )
+            if self.rng.random() < accept_prob:
+                self.index = proposal
+                self.current_logp = logp_new
+                self.warm = _op.warm_start_state()
+                self._current_policy = None if sol is None else sol.policy
+                stats["accepted"] = True
+                self.n_accepted += 1
+            else:
+                # back to the current state's policy for the next proposal
+                _op.set_warm_start_state(self.warm or {})
+        self.n_steps += 1
+        stats["logp"] = self.current_logp
+        self._last_value = self._value_of(self.index)
+        return RaveledVars(self._last_value.copy(), q0.point_map_info), [stats]
+
+    @staticmethod
+    def competence(var, has_grad):
+        # never chosen automatically: users ask for PolicyWalk by name
+        return Competence.INCOMPATIBLE

@@ -1,0 +1,298 @@
+"""Expert demonstrations: state-action pairs grouped into trajectories."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from pymc_birl.mdp.planning import (
+    boltzmann_policy,
+    policy_iteration,
+    reward_matrix,
+    soft_policy_iteration,
+)
+from pymc_birl.mdp.tabular import TabularMDP
+
+__all__ = ["Demonstrations", "simulate_demonstrations"]
+
+
+def _int_array(values: Any, name: str) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be a flat (1-D) array, got shape {arr.shape}")
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        if np.issubdtype(arr.dtype, np.floating) and np.all(arr == np.round(arr)):
+            arr = arr.astype(np.int64)
+        else:
+            raise TypeError(f"{name} must contain integer indices, got dtype {arr.dtype}")
+    return arr.astype(np.int64)
+
+
+class Demonstrations:
+    """Observed expert behaviour as flat arrays of steps.
+
+    Parameters
+    ----------
+    states, actions : array_like of int, shape (N,)
+        The state and the action of each step.
+    trajectory : array_like of int, shape (N,), optional
+        The trajectory id of each step (default: all steps form one trajectory). Used for
+        leave-one-trajectory-out LOO and for the ``trajectory`` coordinate.
+
+    Examples
+    --------
+    >>> from pymc_birl import Demonstrations
+    >>> demos = Demonstrations.from_trajectories([[(0, 1), (1, 1)], [(2, 0)]])
+    >>> demos.n_steps, demos.n_trajectories
+    (3, 2)
+    >>> demos.trajectory.tolist()
+    [0, 0, 1]
+    """
+
+    __slots__ = ("_states", "_actions", "_trajectory")
+
+    def __init__(self, states: Any, actions: Any, trajectory: Any = None) -> None:
+        states = _int_array(states, "states")
+        actions = _int_array(actions, "actions")
+        if states.shape != actions.shape:
+            raise ValueError(
+                f"states and actions must have the same length, got {states.size} and "
+                f"{actions.size}"
+            )
+        if trajectory is None:
+            trajectory = np.zeros(states.size, dtype=np.int64)
+        else:
+            trajectory = _int_array(trajectory, "trajectory")
+            if trajectory.shape != states.shape:
+                raise ValueError(
+                    f"trajectory must have one id per step ({states.size}), got {trajectory.size}"
+                )
+        for name, arr in (("states", states), ("actions", actions)):
+            if arr.size and arr.min() < 0:
+                raise ValueError(f"{name} must be non-negative, found {int(arr.min())}")
+        for arr in (states, actions, trajectory):
+            arr.setflags(write=False)
+        self._states, self._actions, self._trajectory = states, actions, trajectory
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_pairs(cls, pairs: Iterable[Sequence[int]]) -> Demonstrations:
+        """From an iterable of ``(state, action)`` pairs (one trajectory)."""
+        pairs = list(pairs)
+        arr = np.asarray(pairs, dtype=np.int64).reshape(len(pairs), -1)
+        if arr.size and arr.shape[1] != 2:
+            raise ValueError("from_pairs expects (state, action) pairs")
+        return cls(arr[:, 0] if arr.size else [], arr[:, 1] if arr.size else [])
+
+    @classmethod
+    def from_trajectories(cls, trajectories: Iterable[Iterable[Sequence[int]]]) -> Demonstrations:
+        """From a list of trajectories, each a sequence of ``(state, action)`` pairs."""
+        states, actions, ids = [], [], []
+        for k, traj in enumerate(trajectories):
+            for pair in traj:
+                s, a = pair
+                states.append(int(s))
+                actions.append(int(a))
+                ids.append(k)
+        return cls(
+            np.asarray(states, dtype=np.int64),
+            np.asarray(actions, dtype=np.int64),
+            np.asarray(ids, dtype=np.int64),
+        )
+
+    @classmethod
+    def from_imitation(cls, trajectories: Iterable[Any]) -> Demonstrations:
+        """From imitation-style trajectory objects with ``.obs`` and ``.acts``.
+
+        ``obs`` may have one more entry than ``acts`` (the final observation), as in the
+        ``imitation`` library; it is dropped. Observations must be integer state indices.
+        """
+        states, actions, ids = [], [], []
+        for k, traj in enumerate(trajectories):
+            obs = np.asarray(traj.obs).reshape(-1)
+            acts = np.asarray(traj.acts).reshape(-1)
+            if obs.size == acts.size + 1:
+                obs = obs[:-1]
+            if obs.size != acts.size:
+                raise ValueError(
+                    f"trajectory {k}: obs has {obs.size} entries and acts {acts.size}; expected "
+                    "equal lengths or one extra final observation"
+                )
+            states.append(obs)
+            actions.append(acts)
+            ids.append(np.full(acts.size, k, dtype=np.int64))
+        if not states:
+            return cls([], [])
+        return cls(np.concatenate(states), np.concatenate(actions), np.concatenate(ids))
+
+    # ------------------------------------------------------------------ access
+    @property
+    def states(self) -> np.ndarray:
+        return self._states
+
+    @property
+    def actions(self) -> np.ndarray:
+        return self._actions
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        return self._trajectory
+
+    @property
+    def n_steps(self) -> int:
+        return int(self._states.size)
+
+    @property
+    def n_trajectories(self) -> int:
+        return int(np.unique(self._trajectory).size)
+
+    def __len__(self) -> int:
+        return self.n_steps
+
+    def __repr__(self) -> str:
+        return f"Demonstrations(n_steps={self.n_steps}, n_trajectories={self.n_trajectories})"
+
+    def validate(self, mdp: TabularMDP) -> Demonstrations:
+        """Check that every state and action index exists in ``mdp``; returns ``self``."""
+        if not isinstance(mdp, TabularMDP):
+            raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+        for name, arr, n in (
+            ("states", self._states, mdp.n_states),
+            ("actions", self._actions, mdp.n_actions),
+        ):
+            bad = np.flatnonzero(arr >= n)
+            if bad.size:
+                raise ValueError(
+                    f"demonstrations: {name}[{int(bad[0])}] = {int(arr[bad[0]])} is out of range "
+                    f"for an MDP with {n} {name}"
+                )
+        return self
+
+    def action_counts(self, mdp: TabularMDP) -> np.ndarray:
+        """Counts of each (state, action) pair, shape (S, A)."""
+        self.validate(mdp)
+        counts = np.zeros((mdp.n_states, mdp.n_actions), dtype=np.int64)
+        np.add.at(counts, (self._states, self._actions), 1)
+        return counts
+
+    def coords(self) -> dict[str, list[int]]:
+        """Coordinates for the dims ``step`` and ``trajectory``."""
+        return {
+            "step": list(range(self.n_steps)),
+            "trajectory": [int(v) for v in np.unique(self._trajectory)],
+        }
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        return {
+            "states": np.array(self._states),
+            "actions": np.array(self._actions),
+            "trajectory": np.array(self._trajectory),
+        }
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Demonstrations):
+            return NotImplemented
+        return all(
+            np.array_equal(a, b)
+            for a, b in zip(
+                (self._states, self._actions, self._trajectory),
+                (other._states, other._actions, other._trajectory),
+                strict=True,
+            )
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def simulate_demonstrations(
+    mdp: TabularMDP,
+    reward: Any,
+    *,
+    beta: float,
+    n_trajectories: int,
+    horizon: int,
+    rng: np.random.Generator | int | None = None,
+    bellman: str = "hard",
+) -> Demonstrations:
+    """Roll out a Boltzmann-rational expert ``pi(a | s) ∝ exp(beta Q*(s, a; R))``.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+    reward : array_like
+        The expert's reward (see :func:`pymc_birl.mdp.planning.reward_matrix`).
+    beta : float
+        Rationality; ``np.inf`` gives the deterministic greedy expert (first maximiser).
+    n_trajectories, horizon : int
+        Number of rollouts and steps per rollout. A rollout stops early when it reaches a
+        terminal state (no action is recorded there).
+    rng : numpy Generator or seed, optional
+    bellman : {"hard", "soft"}
+        Which Q the expert's softmax acts on (``"soft"`` uses the soft Q with the same beta).
+
+    Returns
+    -------
+    Demonstrations
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import envs, simulate_demonstrations
+    >>> mdp = envs.gridworld(3, 3, slip=0.0)
+    >>> reward = np.zeros(9); reward[8] = 1.0
+    >>> demos = simulate_demonstrations(mdp, reward, beta=np.inf, n_trajectories=2,
+    ...                                 horizon=5, rng=0)
+    >>> demos.n_trajectories
+    2
+    """
+    rng = np.random.default_rng(rng)
+    beta = float(beta)
+    if not beta >= 0:
+        raise ValueError(f"beta must be non-negative (or inf), got {beta}")
+    if int(n_trajectories) < 1 or int(horizon) < 1:
+        raise ValueError("n_trajectories and horizon must be positive integers")
+    r = reward_matrix(mdp, reward)
+    if bellman == "soft":
+        if not np.isfinite(beta) or beta == 0:
+            raise ValueError("bellman='soft' needs a finite positive beta")
+        q = soft_policy_iteration(mdp, r, beta=beta)
+    else:
+        q = policy_iteration(mdp, r)
+    if np.isinf(beta):
+        policy = np.zeros_like(q)
+        policy[np.arange(mdp.n_states), np.argmax(q, axis=1)] = 1.0
+    else:
+        policy = boltzmann_policy(q, beta)
+    policy_cdf = np.cumsum(policy, axis=1)
+    t2d = mdp.transition_matrix_2d
+    terminal = mdp.terminal_mask
+    n_a = mdp.n_actions
+    init_cdf = np.cumsum(mdp.initial_state_dist)
+    states, actions, ids = [], [], []
+    for k in range(int(n_trajectories)):
+        s = int(min(np.searchsorted(init_cdf, rng.random(), side="right"), mdp.n_states - 1))
+        for _ in range(int(horizon)):
+            if terminal[s]:
+                break
+            a = int(min(np.searchsorted(policy_cdf[s], rng.random(), side="right"), n_a - 1))
+            states.append(s)
+            actions.append(a)
+            ids.append(k)
+            row = t2d[s * n_a + a]
+            if hasattr(row, "indices"):
+                nxt, probs = row.indices, row.data
+            else:
+                nxt = np.flatnonzero(row)
+                probs = row[nxt]
+            s = int(
+                nxt[
+                    min(np.searchsorted(np.cumsum(probs), rng.random(), side="right"), nxt.size - 1)
+                ]
+            )
+    return Demonstrations(
+        np.asarray(states, dtype=np.int64),
+        np.asarray(actions, dtype=np.int64),
+        np.asarray(ids, dtype=np.int64),
+    )

@@ -1,0 +1,511 @@
+"""The tabular MDP container shared by every part of pymc_birl."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["TabularMDP", "read_only_copy"]
+
+_ROW_SUM_TOL = 1e-8
+
+
+def read_only_copy(array: np.ndarray) -> np.ndarray:
+    """A copy of ``array`` that cannot be written to (immutable MDP and game attributes)."""
+    array = np.array(array, copy=True)
+    array.setflags(write=False)
+    return array
+
+
+class TabularMDP:
+    """A finite MDP without a reward: states, actions, transitions and a discount.
+
+    Parameters
+    ----------
+    transition_matrix : array_like or scipy.sparse matrix
+        Either a dense array of shape ``(S, A, S)`` with ``T[s, a, s'] = P(s' | s, a)``, or a
+        scipy.sparse matrix of shape ``(S * A, S)`` whose row ``s * A + a`` is ``T(s, a, .)``.
+        Sparse input stays sparse in every planner and in the Op.
+    discount : float
+        The discount factor gamma, in ``[0, 1)``.
+    initial_state_dist : array_like of shape (S,), optional
+        Start-state distribution. Defaults to uniform over the non-terminal states.
+    feature_matrix : array_like of shape (S, F) or (S, A, F), optional
+        Reward features, for rewards that are linear in a weight vector.
+    terminal_states : sequence of int, optional
+        Absorbing states. Their rows of ``transition_matrix`` are replaced by self-loops, and
+        an episode ends there: a terminal state pays its own reward ``R(s, a)`` once and nothing
+        after it, so ``Q(s, a) = R(s, a)`` and ``V(s) = max_a R(s, a)`` (hard operator).
+        States that are merely absorbing in ``transition_matrix`` keep collecting reward
+        (``V = R / (1 - gamma)``); declare them terminal to stop that.
+    state_labels, action_labels : sequence, optional
+        Labels used as ArviZ coordinates, for example ``(row, col)`` tuples for a gridworld.
+
+    Notes
+    -----
+    Instances are immutable and hashable by content, so that two different MDPs are never
+    confused (the q_star Op keeps its MDP among its ``__props__``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import TabularMDP
+    >>> T = np.zeros((2, 2, 2))
+    >>> T[:, 0, 0] = 1.0  # action 0 goes to state 0
+    >>> T[:, 1, 1] = 1.0  # action 1 goes to state 1
+    >>> mdp = TabularMDP(T, 0.9, action_labels=["left", "right"])
+    >>> mdp.n_states, mdp.n_actions
+    (2, 2)
+    >>> mdp.coords()["action"]
+    ['left', 'right']
+    """
+
+    def __init__(
+        self,
+        transition_matrix: Any,
+        discount: float,
+        *,
+        initial_state_dist: Any = None,
+        feature_matrix: Any = None,
+        terminal_states: Sequence[int] | None = None,
+        state_labels: Sequence[Any] | None = None,
+        action_labels: Sequence[Any] | None = None,
+    ) -> None:
+        t2d, n_states, n_actions, is_sparse = _check_transitions(transition_matrix)
+        self._n_states = n_states
+        self._n_actions = n_actions
+        self._is_sparse = is_sparse
+
+        try:
+            discount = float(discount)
+        except (TypeError, ValueError):
+            raise TypeError(f"discount must be a float in [0, 1), got {discount!r}") from None
+        if not (0.0 <= discount < 1.0):
+            raise ValueError(f"discount must lie in [0, 1), got {discount}")
+        self._discount = discount
+
+        terminal = np.zeros(n_states, dtype=bool)
+        if terminal_states is not None:
+            idx = np.asarray(terminal_states).ravel()
+            if idx.size and (not np.issubdtype(idx.dtype, np.integer)):
+                raise TypeError(
+                    f"terminal_states must be integer state indices, got dtype {idx.dtype}"
+                )
+            bad = idx[(idx < 0) | (idx >= n_states)]
+            if bad.size:
+                raise ValueError(
+                    f"terminal_states contains index {int(bad[0])}, outside [0, {n_states})"
+                )
+            terminal[idx.astype(int)] = True
+        if terminal.any():
+            t2d = _make_self_loops(t2d, terminal, n_actions, is_sparse)
+        self._terminal = read_only_copy(terminal)
+
+        if is_sparse:
+            t2d = sp.csr_matrix(t2d, dtype=float)
+            t2d.sort_indices()
+            t2d.data.setflags(write=False)
+            self._t2d = t2d
+        else:
+            self._t2d = read_only_copy(t2d)
+
+        # Continuation dynamics: terminal rows are zero, so every Bellman operator can use
+        # Q = R + gamma * T_cont V without special cases.
+        if terminal.any():
+            keep = np.repeat(~terminal, n_actions).astype(float)
+            if is_sparse:
+                cont = sp.diags(keep) @ self._t2d
+                cont = sp.csr_matrix(cont)
+                cont.eliminate_zeros()
+                cont.sort_indices()
+                self._t_cont = cont
+            else:
+                self._t_cont = read_only_copy(self._t2d * keep[:, None])
+        else:
+            self._t_cont = self._t2d
+
+        self._initial = _check_initial(initial_state_dist, n_states, terminal)
+        self._features = _check_features(feature_matrix, n_states, n_actions)
+        self._state_labels = _check_labels(state_labels, n_states, "state_labels")
+        self._action_labels = _check_labels(action_labels, n_actions, "action_labels")
+        self._digest: str | None = None
+
+    # ------------------------------------------------------------------ basic properties
+    @property
+    def n_states(self) -> int:
+        """Number of states ``S``."""
+        return self._n_states
+
+    @property
+    def n_actions(self) -> int:
+        """Number of actions ``A``."""
+        return self._n_actions
+
+    @property
+    def discount(self) -> float:
+        """The discount factor gamma."""
+        return self._discount
+
+    @property
+    def is_sparse(self) -> bool:
+        """Whether the transitions are held as a scipy.sparse matrix."""
+        return self._is_sparse
+
+    @property
+    def transition_matrix(self) -> np.ndarray | sp.csr_matrix:
+        """Transitions in the form given: dense ``(S, A, S)`` or sparse CSR ``(S * A, S)``.
+
+        Rows of terminal states are self-loops.
+        """
+        if self._is_sparse:
+            return self._t2d
+        return self._t2d.reshape(self._n_states, self._n_actions, self._n_states)
+
+    @property
+    def transition_matrix_2d(self) -> np.ndarray | sp.csr_matrix:
+        """Transitions as a ``(S * A, S)`` matrix (dense or CSR), row ``s * A + a``."""
+        return self._t2d
+
+    @property
+    def continuation_matrix(self) -> np.ndarray | sp.csr_matrix:
+        """``(S * A, S)`` transitions with the rows of terminal states set to zero.
+
+        Every Bellman operator in pymc_birl is ``Q = R + gamma * continuation_matrix @ V``.
+        """
+        return self._t_cont
+
+    @property
+    def terminal_mask(self) -> np.ndarray:
+        """Boolean array of shape ``(S,)``, true at terminal states."""
+        return self._terminal
+
+    @property
+    def terminal_states(self) -> np.ndarray:
+        """Indices of the terminal states."""
+        return np.flatnonzero(self._terminal)
+
+    @property
+    def initial_state_dist(self) -> np.ndarray:
+        """Start-state distribution of shape ``(S,)``."""
+        return self._initial
+
+    @property
+    def feature_matrix(self) -> np.ndarray | None:
+        """Reward features of shape ``(S, F)`` or ``(S, A, F)``, or None."""
+        return self._features
+
+    @property
+    def n_features(self) -> int | None:
+        """Number of reward features ``F``, or None without features."""
+        return None if self._features is None else self._features.shape[-1]
+
+    @property
+    def state_labels(self) -> list[Any]:
+        """State labels (integers when none were given)."""
+        return (
+            list(self._state_labels)
+            if self._state_labels is not None
+            else list(range(self._n_states))
+        )
+
+    @property
+    def action_labels(self) -> list[Any]:
+        """Action labels (integers when none were given)."""
+        return (
+            list(self._action_labels)
+            if self._action_labels is not None
+            else list(range(self._n_actions))
+        )
+
+    @property
+    def n_transitions(self) -> int:
+        """Number of stored (nonzero for sparse) transition entries."""
+        if self._is_sparse:
+            return int(self._t2d.nnz)
+        return int(self._t2d.size)
+
+    def coords(self) -> dict[str, list[Any]]:
+        """ArviZ/PyMC coordinates for the dims ``state`` and ``action`` (and ``feature``).
+
+        Tuple labels (such as gridworld ``(row, col)``) are turned into strings such as
+        ``"(0, 1)"``, because netcdf cannot store tuples as coordinate values.
+        """
+        coords = {
+            "state": [_coord_value(v) for v in self.state_labels],
+            "action": [_coord_value(v) for v in self.action_labels],
+        }
+        if self._features is not None:
+            coords["feature"] = list(range(self._features.shape[-1]))
+        return coords
+
+    # ------------------------------------------------------------------ numerics
+    def expected_next(self, values: np.ndarray) -> np.ndarray:
+        """``sum_s' T_cont(s, a, s') values[s']`` as an ``(S, A)`` array."""
+        return np.asarray(self._t_cont @ values).reshape(self._n_states, self._n_actions)
+
+    def policy_transitions(
+        self, policy: np.ndarray, *, continuation: bool = True
+    ) -> np.ndarray | sp.csr_matrix:
+        """The state-to-state matrix ``P_pi[s, s'] = sum_a pi(a | s) T(s, a, s')``.
+
+        Parameters
+        ----------
+        policy : ndarray
+            Either ``(S,)`` integer actions (deterministic) or ``(S, A)`` probabilities.
+        continuation : bool
+            If true (default), terminal rows are zero (the episode ends there), which is the
+            matrix of every Bellman equation; if false, terminal rows are self-loops.
+        """
+        t2d = self._t_cont if continuation else self._t2d
+        n_s, n_a = self._n_states, self._n_actions
+        policy = np.asarray(policy)
+        if policy.ndim == 1:
+            rows = np.arange(n_s) * n_a + policy.astype(np.int64)
+            return t2d[rows]
+        weights = sp.csr_matrix(
+            (policy.ravel(), np.arange(n_s * n_a), np.arange(0, n_s * n_a + 1, n_a)),
+            shape=(n_s, n_s * n_a),
+        )
+        if self._is_sparse:
+            return sp.csr_matrix(weights @ t2d)
+        return np.einsum("sa,sat->st", policy, t2d.reshape(n_s, n_a, n_s))
+
+    # ------------------------------------------------------------------ identity
+    @property
+    def digest(self) -> str:
+        """A content hash: equal for MDPs with equal data."""
+        if self._digest is None:
+            h = hashlib.sha256()
+            h.update(repr((self._n_states, self._n_actions, self._discount)).encode())
+            if self._is_sparse:
+                for part in (self._t2d.indptr, self._t2d.indices, self._t2d.data):
+                    h.update(np.ascontiguousarray(part).tobytes())
+            else:
+                h.update(np.ascontiguousarray(self._t2d).tobytes())
+            for part in (self._terminal, self._initial):
+                h.update(np.ascontiguousarray(part).tobytes())
+            if self._features is not None:
+                h.update(repr(self._features.shape).encode())
+                h.update(np.ascontiguousarray(self._features).tobytes())
+            h.update(repr((self._state_labels, self._action_labels)).encode())
+            self._digest = h.hexdigest()
+        return self._digest
+
+    def __hash__(self) -> int:
+        return hash(self.digest)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, TabularMDP):
+            return NotImplemented
+        return self is other or self.digest == other.digest
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name.startswith("_") and not hasattr(self, "_digest"):
+            object.__setattr__(self, name, value)
+        elif name == "_digest":
+            object.__setattr__(self, name, value)
+        else:
+            raise AttributeError("TabularMDP is immutable")
+
+    def __repr__(self) -> str:
+        kind = "sparse" if self._is_sparse else "dense"
+        extra = f", terminal={len(self.terminal_states)}" if self._terminal.any() else ""
+        feats = f", features={self.n_features}" if self._features is not None else ""
+        return (
+            f"TabularMDP(n_states={self._n_states}, n_actions={self._n_actions}, "
+            f"discount={self._discount}, {kind}{extra}{feats})"
+        )
+
+    def __reduce__(self):
+        return (_rebuild, (self.to_dict(),))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain arrays and lists that :meth:`from_dict` turns back into the same MDP."""
+        out: dict[str, Any] = {
+            "n_states": self._n_states,
+            "n_actions": self._n_actions,
+            "discount": self._discount,
+            "sparse": self._is_sparse,
+            "initial_state_dist": np.array(self._initial),
+            "terminal_states": self.terminal_states,
+            "state_labels": None if self._state_labels is None else list(self._state_labels),
+            "action_labels": None if self._action_labels is None else list(self._action_labels),
+            "feature_matrix": None if self._features is None else np.array(self._features),
+        }
+        if self._is_sparse:
+            coo = self._t2d.tocoo()
+            out["transition_rows"] = coo.row.astype(np.int64)
+            out["transition_cols"] = coo.col.astype(np.int64)
+            out["transition_data"] = coo.data.copy()
+        else:
+            out["transition_matrix"] = np.array(self.transition_matrix)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TabularMDP:
+        """Rebuild an MDP written by :meth:`to_dict`."""
+        n_s, n_a = int(data["n_states"]), int(data["n_actions"])
+        if data["sparse"]:
+            t = sp.csr_matrix(
+                (data["transition_data"], (data["transition_rows"], data["transition_cols"])),
+                shape=(n_s * n_a, n_s),
+            )
+        else:
+            t = np.asarray(data["transition_matrix"])
+        labels_s = data.get("state_labels")
+        labels_a = data.get("action_labels")
+        return cls(
+            t,
+            float(data["discount"]),
+            initial_state_dist=data.get("initial_state_dist"),
+            feature_matrix=data.get("feature_matrix"),
+            terminal_states=data.get("terminal_states"),
+            state_labels=[tuple(v) if isinstance(v, list) else v for v in labels_s]
+            if labels_s is not None
+            else None,
+            action_labels=labels_a,
+        )
+
+
+def _rebuild(data: dict[str, Any]) -> TabularMDP:
+    return TabularMDP.from_dict(data)
+
+
+def _coord_value(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return str(tuple(value))
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+# ---------------------------------------------------------------------- validation helpers
+def _check_transitions(t: Any) -> tuple[Any, int, int, bool]:
+    if sp.issparse(t):
+        t = sp.csr_matrix(t, dtype=float)
+        n_rows, n_states = t.shape
+        if n_states == 0 or n_rows % n_states != 0:
+            raise ValueError(
+                "transition_matrix: a sparse transition matrix must have shape (S * A, S); "
+                f"got {t.shape}, whose row count is not a multiple of its column count"
+            )
+        n_actions = n_rows // n_states
+        data = t.data
+        if not np.all(np.isfinite(data)):
+            bad = np.flatnonzero(~np.isfinite(data))[0]
+            row = int(np.searchsorted(t.indptr, bad, side="right") - 1)
+            raise ValueError(
+                f"transition_matrix has a non-finite entry at (s={row // n_actions}, "
+                f"a={row % n_actions}, s'={int(t.indices[bad])})"
+            )
+        if np.any(data < 0):
+            bad = np.flatnonzero(data < 0)[0]
+            row = int(np.searchsorted(t.indptr, bad, side="right") - 1)
+            raise ValueError(
+                f"transition_matrix has a negative entry {data[bad]:.3g} at "
+                f"(s={row // n_actions}, a={row % n_actions}, s'={int(t.indices[bad])})"
+            )
+        sums = np.asarray(t.sum(axis=1)).ravel()
+        is_sparse = True
+    else:
+        try:
+            t = np.array(t, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(
+                "transition_matrix must be a numeric array of shape (S, A, S) or a "
+                "scipy.sparse matrix of shape (S * A, S)"
+            ) from None
+        if t.ndim != 3 or t.shape[0] != t.shape[2] or t.shape[0] == 0 or t.shape[1] == 0:
+            raise ValueError(
+                f"transition_matrix must have shape (S, A, S) (or be sparse (S * A, S)); "
+                f"got shape {t.shape}"
+            )
+        n_states, n_actions = t.shape[0], t.shape[1]
+        if not np.all(np.isfinite(t)):
+            s, a, s2 = np.argwhere(~np.isfinite(t))[0]
+            raise ValueError(f"transition_matrix has a non-finite entry at (s={s}, a={a}, s'={s2})")
+        if np.any(t < 0):
+            s, a, s2 = np.argwhere(t < 0)[0]
+            raise ValueError(
+                f"transition_matrix has a negative entry {t[s, a, s2]:.3g} at "
+                f"(s={s}, a={a}, s'={s2})"
+            )
+        sums = t.sum(axis=2).ravel()
+        t = t.reshape(n_states * n_actions, n_states)
+        is_sparse = False
+    off = np.abs(sums - 1.0) > _ROW_SUM_TOL
+    if off.any():
+        row = int(np.flatnonzero(off)[0])
+        raise ValueError(
+            f"transition_matrix row (s={row // n_actions}, a={row % n_actions}) sums to "
+            f"{sums[row]:.12g}, not 1 (tolerance {_ROW_SUM_TOL}); {int(off.sum())} row(s) are off"
+        )
+    return t, n_states, n_actions, is_sparse
+
+
+def _make_self_loops(t2d, terminal: np.ndarray, n_actions: int, is_sparse: bool):
+    n_states = terminal.size
+    rows = np.flatnonzero(np.repeat(terminal, n_actions))
+    states = rows // n_actions
+    if is_sparse:
+        t2d = sp.lil_matrix(t2d)
+        for r, s in zip(rows, states, strict=True):
+            t2d.rows[r] = [int(s)]
+            t2d.data[r] = [1.0]
+        return sp.csr_matrix(t2d)
+    t2d = np.array(t2d, copy=True)
+    t2d[rows] = 0.0
+    t2d[rows, states] = 1.0
+    assert t2d.shape[1] == n_states
+    return t2d
+
+
+def _check_initial(dist: Any, n_states: int, terminal: np.ndarray) -> np.ndarray:
+    if dist is None:
+        live = ~terminal if not terminal.all() else np.ones(n_states, dtype=bool)
+        dist = live / live.sum()
+        return read_only_copy(dist.astype(float))
+    dist = np.asarray(dist, dtype=float)
+    if dist.shape != (n_states,):
+        raise ValueError(f"initial_state_dist must have shape ({n_states},), got {dist.shape}")
+    if not np.all(np.isfinite(dist)) or np.any(dist < 0):
+        bad = int(np.flatnonzero(~np.isfinite(dist) | (dist < 0))[0])
+        raise ValueError(
+            f"initial_state_dist must be finite and non-negative; entry {bad} is {dist[bad]}"
+        )
+    total = dist.sum()
+    if abs(total - 1.0) > _ROW_SUM_TOL:
+        raise ValueError(f"initial_state_dist must sum to 1, it sums to {total:.12g}")
+    return read_only_copy(dist)
+
+
+def _check_features(features: Any, n_states: int, n_actions: int) -> np.ndarray | None:
+    if features is None:
+        return None
+    features = np.asarray(features, dtype=float)
+    ok = (features.ndim == 2 and features.shape[0] == n_states) or (
+        features.ndim == 3 and features.shape[:2] == (n_states, n_actions)
+    )
+    if not ok:
+        raise ValueError(
+            f"feature_matrix must have shape (S, F) = ({n_states}, F) or "
+            f"(S, A, F) = ({n_states}, {n_actions}, F); got {features.shape}"
+        )
+    if not np.all(np.isfinite(features)):
+        raise ValueError("feature_matrix contains non-finite values")
+    return read_only_copy(features)
+
+
+def _check_labels(labels: Any, n: int, name: str) -> tuple[Any, ...] | None:
+    if labels is None:
+        return None
+    labels = tuple(tuple(v) if isinstance(v, list) else v for v in labels)
+    if len(labels) != n:
+        raise ValueError(f"{name} must have {n} entries, got {len(labels)}")
+    if len(set(labels)) != n:
+        raise ValueError(f"{name} must be unique")
+    return labels

@@ -1,0 +1,402 @@
+"""JAX implementation of the ``q_star`` Op: ``lax.while_loop`` solvers, implicit adjoint.
+
+Registered with pytensor's ``jax_funcify``, so ``pm.sample(nuts_sampler="numpyro")``,
+``nuts_sampler="blackjax"``, ``mode="JAX"`` and ``nutpie.compile_pymc_model(backend="jax")``
+run :func:`pymc_birl.build_birl_model` models, on CPUs or GPUs alike: everything is pure
+``jax.numpy`` / ``lax`` with static shapes (no host callbacks), so it jits, vmaps over
+chains (``chain_method="vectorized"``) and runs on any device.
+
+Forward
+    Hard operator: Howard's policy iteration in a ``lax.while_loop``; soft operator:
+    Newton's method in a ``lax.while_loop`` (the solvers of :mod:`pymc_birl.mdp.planning`).
+    Each step is one exact policy evaluation ``(I - gamma P_pi) v = r_pi``.
+
+    - dense (``S <= dense_max_states()``: 300 on a CPU, 3000 on an accelerator): the
+      continuation matrix is a dense ``(S, A, S)`` array and evaluations use
+      ``jnp.linalg.solve`` (an LU);
+    - sparse (larger ``S``): mat-vecs with the sparse continuation matrix by
+      ``segment_sum`` over its nonzeros, and evaluations by Jacobi-preconditioned restarted
+      GMRES (``jax.scipy.sparse.linalg.gmres``), started from the previous values for
+      policy iteration's evaluations and from zero for a Newton step's correction.
+      JAX has no sparse direct solver. Memory is linear in the number of transitions.
+      Newton's steps are solved inexactly, to a relative accuracy of ``sqrt(residual)``
+      (at most ``1e-2``, at least ``1e-12``): the fixed-point test decides convergence, so
+      Q is as accurate as with exact steps, at 2.5x less cost at 400 states (soft, gamma
+      0.9: 4.5 against 11.3 ms per gradient on a CPU). Policy evaluations of the hard
+      operator and the adjoint are solved to ``1e-12``.
+
+    Pure JAX keeps no state between calls, so unlike the numba and C backends every call
+    starts cold (from the greedy policy of the reward, or zero values).
+
+Gradient
+    ``jax.custom_vjp`` with the implicit-function adjoint of :mod:`pymc_birl.ops.q_star_op`: one
+    transposed solve with the final policy, never differentiation through the loop (which
+    ``jax.grad`` cannot do for ``while_loop``).
+
+Invalid input
+    A non-finite reward or ``beta`` gives a NaN Q (the sampler then rejects the point); a
+    discount outside ``[0, 1)`` or a non-positive ``beta`` too, since jitted code cannot
+    raise.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse as sp
+from jax import lax
+
+__all__ = ["register", "make_q_star", "make_q_star_vjp", "dense_max_states"]
+
+_log = logging.getLogger("pymc_birl")
+
+DENSE_MAX_STATES_CPU = 300
+DENSE_MAX_STATES_ACCELERATOR = 3000
+HARD_SLACK = 1e-12
+MAX_POLICY_ITER = 1000
+MAX_NEWTON_ITER = 200
+SOFT_TOL = 1e-13
+GMRES_RESTART = 50
+GMRES_MAXITER = 40
+GMRES_RTOL = 1e-12
+NEWTON_LOOSEST_RTOL = 1e-2
+
+_REGISTERED = False
+
+
+def dense_max_states() -> int:
+    """Largest MDP solved with dense linear algebra on the default JAX device."""
+    try:
+        backend = jax.default_backend()
+    except RuntimeError:
+        backend = "cpu"
+    return DENSE_MAX_STATES_CPU if backend == "cpu" else DENSE_MAX_STATES_ACCELERATOR
+
+
+# ---------------------------------------------------------------------- dynamics
+class _Dense:
+    """Dense ``(S, A, S)`` continuation dynamics."""
+
+    def __init__(self, t3):
+        self.t3 = t3
+
+    def next_values(self, v):
+        return jnp.einsum("sat,t->sa", self.t3, v)
+
+    def rmatvec(self, g):
+        return jnp.einsum("sat,sa->t", self.t3, g)
+
+    def policy_matrix(self, pi):
+        return jnp.einsum("sa,sat->st", pi, self.t3)
+
+
+class _Sparse:
+    """Sparse continuation dynamics as COO triplets (``segment_sum`` mat-vecs)."""
+
+    def __init__(self, rows, cols, vals, n_s, n_a):
+        self.rows, self.cols, self.vals = rows, cols, vals
+        self.n_s, self.n_a = n_s, n_a
+        # T[s, a, s] for the Jacobi preconditioner
+        diag = np.zeros(n_s * n_a)
+        r, c, x = np.asarray(rows), np.asarray(cols), np.asarray(vals)
+        on = c == r // n_a
+        np.add.at(diag, r[on], x[on])
+        self.t_diag = jnp.asarray(diag.reshape(n_s, n_a))
+
+    def next_values(self, v):
+        prod = self.vals * v[self.cols]
+        return jax.ops.segment_sum(
+            prod, self.rows, num_segments=self.n_s * self.n_a, indices_are_sorted=True
+        ).reshape(self.n_s, self.n_a)
+
+    def rmatvec(self, g):
+        return jax.ops.segment_sum(self.vals * g.reshape(-1)[self.rows], self.cols, self.n_s)
+
+
+def _sparse_from_mdp(mdp) -> _Sparse:
+    t = sp.coo_matrix(mdp.continuation_matrix)
+    order = np.lexsort((t.col, t.row))
+    return _Sparse(
+        jnp.asarray(t.row[order].astype(np.int32)),
+        jnp.asarray(t.col[order].astype(np.int32)),
+        jnp.asarray(t.data[order]),
+        mdp.n_states,
+        mdp.n_actions,
+    )
+
+
+def _dense_from_mdp(mdp) -> _Dense:
+    t = mdp.continuation_matrix
+    t = t.toarray() if sp.issparse(t) else np.asarray(t)
+    return _Dense(jnp.asarray(t.reshape(mdp.n_states, mdp.n_actions, mdp.n_states)))
+
+
+# ---------------------------------------------------------------------- linear solves
+def _solve(dyn, pi, gamma, b, x0, transpose, tol=GMRES_RTOL):
+    """``(I - gamma P_pi) x = b`` or its transpose, for the policy ``pi`` (S, A)."""
+    n = b.shape[0]
+    if isinstance(dyn, _Dense):
+        m = jnp.eye(n) - gamma * dyn.policy_matrix(pi)
+        return jnp.linalg.solve(m.T if transpose else m, b)
+
+    if transpose:
+
+        def matvec(x):
+            return x - gamma * dyn.rmatvec(pi * x[:, None])
+
+    else:
+
+        def matvec(x):
+            return x - gamma * (pi * dyn.next_values(x)).sum(axis=1)
+
+    inv_diag = 1.0 / (1.0 - gamma * (pi * dyn.t_diag).sum(axis=1))
+    x, _ = jax.scipy.sparse.linalg.gmres(
+        matvec,
+        b,
+        x0=x0,
+        tol=tol,
+        atol=0.0,
+        restart=GMRES_RESTART,
+        maxiter=GMRES_MAXITER,
+        M=lambda r: inv_diag * r,
+        solve_method="incremental",
+    )
+    return x
+
+
+# ---------------------------------------------------------------------- forward solvers
+def _soft_values(q, beta):
+    return jax.nn.logsumexp(beta * q, axis=1) / beta
+
+
+def _hard_solve(dyn, reward, gamma):
+    """Policy iteration; returns ``(q, v, policy)``."""
+    n_s, n_a = reward.shape
+    rows = jnp.arange(n_s)
+
+    def evaluate(actions, v0):
+        pi = jax.nn.one_hot(actions, n_a, dtype=reward.dtype)
+        v = _solve(dyn, pi, gamma, reward[rows, actions], v0, False)
+        q = reward + gamma * dyn.next_values(v)
+        return v, q
+
+    def cond(state):
+        _actions, _v, _q, changed, it = state
+        return changed & (it < MAX_POLICY_ITER)
+
+    def body(state):
+        actions, v, _q, _changed, it = state
+        v, q = evaluate(actions, v)
+        best = jnp.argmax(q, axis=1)
+        slack = HARD_SLACK * jnp.maximum(1.0, jnp.max(jnp.abs(q)))
+        improve = q[rows, best] > q[rows, actions] + slack
+        return jnp.where(improve, best, actions), v, q, jnp.any(improve), it + 1
+
+    actions0 = jnp.argmax(reward, axis=1)
+    init = (actions0, jnp.zeros(n_s, reward.dtype), reward, jnp.array(True), 0)
+    actions, v, q, _changed, _it = lax.while_loop(cond, body, init)
+    pi = jax.nn.one_hot(actions, n_a, dtype=reward.dtype)
+    return q, q[rows, actions], pi
+
+
+def _soft_solve(dyn, reward, gamma, beta):
+    """Newton's method on the soft Bellman equation; returns ``(q, v, policy)``."""
+    n_s, _n_a = reward.shape
+
+    def residual(v, v_new):
+        return jnp.max(jnp.abs(v_new - v)) / jnp.maximum(1.0, jnp.max(jnp.abs(v_new)))
+
+    def cond(state):
+        _v, _q, _v_new, _res, done, it = state
+        return (~done) & (it < MAX_NEWTON_ITER)
+
+    def body(state):
+        v, q, v_new, res, _done, it = state
+        pi = jax.nn.softmax(beta * q, axis=1)
+        # inexact Newton: far from the fixed point a loose solve moves v as far as an exact
+        # one; the relative accuracy sqrt(residual) keeps the convergence superlinear
+        tol = jnp.clip(jnp.sqrt(res), GMRES_RTOL, NEWTON_LOOSEST_RTOL)
+        delta = _solve(dyn, pi, gamma, v_new - v, jnp.zeros_like(v), False, tol)
+        v = v + delta
+        q = reward + gamma * dyn.next_values(v)
+        v_new2 = _soft_values(q, beta)
+        res2 = residual(v, v_new2)
+        # the stopping rule of planning.soft_newton_iteration
+        stalled = (res2 < 1e-9) & (res2 > 0.5 * res)
+        return v, q, v_new2, res2, (res2 <= SOFT_TOL) | stalled, it + 1
+
+    v0 = jnp.zeros(n_s, reward.dtype)
+    q0 = reward
+    vn0 = _soft_values(q0, beta)
+    res0 = residual(v0, vn0)
+    init = (v0, q0, vn0, res0, res0 <= SOFT_TOL, 0)
+    _v, q, v_new, _res, _done, _it = lax.while_loop(cond, body, init)
+    return q, v_new, jax.nn.softmax(beta * q, axis=1)
+
+
+# ---------------------------------------------------------------------- adjoint
+def _vjp(dyn, gamma, beta, soft, q, v, pi, g, keep):
+    """Cotangents of (reward, discount, beta, transitions) for the cotangent ``g`` of Q."""
+    c = gamma * dyn.rmatvec(g)
+    y = _solve(dyn, pi, gamma, c, jnp.zeros_like(c), True)
+    lam = g + pi * y[:, None]
+    g_gamma = jnp.sum(lam * dyn.next_values(v))
+    if soft:
+        logp = jnp.where(pi > 0, jnp.log(jnp.where(pi > 0, pi, 1.0)), 0.0)
+        dv_dbeta = (pi * logp).sum(axis=1) / beta**2  # -H(pi) / beta^2
+        g_beta = gamma * jnp.sum(lam * dyn.next_values(dv_dbeta))
+    else:
+        g_beta = jnp.zeros((), q.dtype)
+    g_t = gamma * (lam * keep[:, None])[:, :, None] * v[None, None, :]
+    return lam, g_gamma, g_beta, g_t
+
+
+def _policy_of(q, beta, soft):
+    if soft:
+        return jax.nn.softmax(beta * q, axis=1), _soft_values(q, beta)
+    n_s, n_a = q.shape
+    actions = jnp.argmax(q, axis=1)
+    return jax.nn.one_hot(actions, n_a, dtype=q.dtype), q[jnp.arange(n_s), actions]
+
+
+def _valid(reward, gamma, beta, soft):
+    ok = jnp.all(jnp.isfinite(reward)) & (gamma >= 0.0) & (gamma < 1.0)
+    if soft:
+        ok = ok & jnp.isfinite(beta) & (beta > 0.0)
+    return ok
+
+
+# ---------------------------------------------------------------------- Op-level functions
+def _static_dynamics(op):
+    mdp = op.mdp
+    if mdp.n_states <= dense_max_states():
+        return _dense_from_mdp(mdp)
+    return _sparse_from_mdp(mdp)
+
+
+def make_q_star(op) -> Any:
+    """A JAX function ``(reward, discount[, beta][, transitions]) -> Q`` for ``op``.
+
+    Differentiable by ``jax.grad`` through ``jax.custom_vjp`` (the implicit adjoint).
+    """
+    soft = op.bellman == "soft"
+    dynamic = op.dynamic_transitions
+    n_s, n_a = op.mdp.n_states, op.mdp.n_actions
+    keep = jnp.asarray((~op.mdp.terminal_mask).astype(np.float64))
+    static_dyn = None if dynamic else _static_dynamics(op)
+
+    def unpack(args):
+        reward, gamma = args[0], args[1]
+        beta = args[2] if soft else 1.0
+        t = args[-1] if dynamic else None
+        return (
+            jnp.asarray(reward, jnp.float64),
+            jnp.asarray(gamma, jnp.float64),
+            jnp.asarray(beta, jnp.float64),
+            t,
+        )
+
+    def dynamics(t):
+        if not dynamic:
+            return static_dyn
+        t3 = jnp.asarray(t, jnp.float64).reshape(n_s, n_a, n_s) * keep[:, None, None]
+        return _Dense(t3)
+
+    def solve(reward, gamma, beta, t):
+        ok = _valid(reward, gamma, beta, soft)
+        safe_r = jnp.where(ok, reward, 0.0)
+        safe_g = jnp.where(ok, gamma, 0.5)
+        safe_b = jnp.where(ok, beta, 1.0)
+        dyn = dynamics(t)
+        if soft:
+            q, v, pi = _soft_solve(dyn, safe_r, safe_g, safe_b)
+        else:
+            q, v, pi = _hard_solve(dyn, safe_r, safe_g)
+        q = jnp.where(ok, q, jnp.nan)
+        return q, v, pi
+
+    @jax.custom_vjp
+    def q_star(*args):
+        reward, gamma, beta, t = unpack(args)
+        return solve(reward, gamma, beta, t)[0]
+
+    def fwd(*args):
+        reward, gamma, beta, t = unpack(args)
+        q, v, pi = solve(reward, gamma, beta, t)
+        return q, (gamma, beta, t, q, v, pi)
+
+    def bwd(res, g):
+        gamma, beta, t, q, v, pi = res
+        lam, g_gamma, g_beta, g_t = _vjp(
+            dynamics(t), gamma, beta, soft, q, v, pi, jnp.asarray(g, jnp.float64), keep
+        )
+        out = [lam, g_gamma]
+        if soft:
+            out.append(g_beta)
+        if dynamic:
+            out.append(g_t.reshape(jnp.shape(t)))
+        return tuple(out)
+
+    q_star.defvjp(fwd, bwd)
+    return q_star
+
+
+def make_q_star_vjp(op) -> Any:
+    """A JAX function for ``QStarGrad``: ``(*forward_inputs, Q, g_Q) -> cotangents``."""
+    soft = op.bellman == "soft"
+    dynamic = op.dynamic_transitions
+    n_s, n_a = op.mdp.n_states, op.mdp.n_actions
+    keep = jnp.asarray((~op.mdp.terminal_mask).astype(np.float64))
+    static_dyn = None if dynamic else _static_dynamics(op)
+
+    def q_star_vjp(*args):
+        *fwd_args, q, g = args
+        gamma = jnp.asarray(fwd_args[1], jnp.float64)
+        beta = jnp.asarray(fwd_args[2] if soft else 1.0, jnp.float64)
+        if dynamic:
+            t = fwd_args[-1]
+            dyn = _Dense(jnp.asarray(t, jnp.float64).reshape(n_s, n_a, n_s) * keep[:, None, None])
+        else:
+            dyn = static_dyn
+        q = jnp.asarray(q, jnp.float64)
+        pi, v = _policy_of(q, beta, soft)
+        lam, g_gamma, g_beta, g_t = _vjp(
+            dyn, gamma, beta, soft, q, v, pi, jnp.asarray(g, jnp.float64), keep
+        )
+        bad = ~jnp.all(jnp.isfinite(q))
+        out = [jnp.where(bad, jnp.nan, lam), jnp.where(bad, jnp.nan, g_gamma)]
+        if soft:
+            out.append(jnp.where(bad, jnp.nan, g_beta))
+        if dynamic:
+            out.append(jnp.where(bad, jnp.nan, g_t))
+        return tuple(out)
+
+    return q_star_vjp
+
+
+def register() -> None:
+    """Register the JAX implementations of ``QStar`` and ``QStarGrad`` with pytensor.
+
+    Called automatically when pytensor's JAX dispatch is imported (see
+    :mod:`pymc_birl.ops.backends`); safe to call more than once.
+    """
+    global _REGISTERED
+    if _REGISTERED:
+        return
+    from pytensor.link.jax.dispatch import jax_funcify
+
+    from pymc_birl.ops.q_star_op import QStar, QStarGrad
+
+    @jax_funcify.register(QStar)
+    def jax_funcify_QStar(op, node=None, **kwargs):
+        return make_q_star(op)
+
+    @jax_funcify.register(QStarGrad)
+    def jax_funcify_QStarGrad(op, node=None, **kwargs):
+        return make_q_star_vjp(op)
+
+    _REGISTERED = True

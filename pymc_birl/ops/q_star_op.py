@@ -1,0 +1,330 @@
+"""The ``q_star`` pytensor Op: optimal Q-values with implicit-function gradients.
+
+Forward
+    The exact fixed point of the hard or soft Bellman equation, by policy iteration (hard) or
+    Newton's method (soft), warm-started from the previous call's solution. Sparse MDPs stay
+    sparse; when the warm-start policy is already optimal, the cached LU factor of
+    ``I - gamma P_pi`` is reused and the call costs two triangular solves.
+
+Gradient
+    At the fixed point ``Q = R + gamma T_c V(Q)``, with ``E_pi = dV/dQ`` (the greedy or the
+    Boltzmann policy), the vector-Jacobian product of a cotangent ``g`` is
+    ``lambda = g + gamma E_pi^T (I - gamma P_pi)^{-T} T_c^T g``: one transposed ``S x S``
+    solve, with the forward factorisation, never an ``SA x SA`` system and never
+    backpropagation through iterations. Then ``dL/dR = lambda``,
+    ``dL/dgamma = lambda . (T_c V)``, ``dL/dT = gamma lambda V^T`` (dense transitions only)
+    and, for the soft operator, ``dL/dbeta = gamma lambda . T_c (-H(pi) / beta^2)``.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from collections import deque
+from typing import Any, Literal
+
+import numpy as np
+import pytensor.tensor as pt
+from pytensor.gradient import DisconnectedType, grad_not_implemented
+from pytensor.graph.basic import Apply
+from pytensor.graph.op import Op
+
+from pymc_birl.mdp.planning import boltzmann_policy, soft_values
+from pymc_birl.mdp.tabular import TabularMDP
+from pymc_birl.ops.solver import BellmanSolution, implicit_vjp, solve_bellman
+
+__all__ = ["q_star", "QStar", "QStarGrad"]
+
+Bellman = Literal["hard", "soft"]
+
+
+class _ThreadCache(threading.local):
+    """Warm starts and recent solutions, one set per thread.
+
+    A cache shared between threads (nutpie runs chains as threads) races and can hand a
+    chain another chain's solution, so each thread keeps its own.
+    """
+
+    def __init__(self) -> None:
+        # keyed by the Apply node (weakly: a compiled function that is gone frees its entry)
+        self.warm: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self.recent: deque[tuple[Any, BellmanSolution]] = deque(maxlen=8)
+
+
+_CACHE = _ThreadCache()
+
+
+def clear_cache() -> None:
+    """Forget this thread's warm starts (for benchmarks of cold calls)."""
+    _CACHE.warm.clear()
+    _CACHE.recent.clear()
+
+
+def warm_start_state() -> dict:
+    """This thread's warm starts, to be handed back with :func:`set_warm_start_state`.
+
+    PolicyWalk uses it to warm-start every proposal from the *current* state's policy, as
+    in the paper, even after a rejected proposal.
+    """
+    return dict(_CACHE.warm)
+
+
+def set_warm_start_state(state: dict) -> None:
+    """Restore warm starts saved by :func:`warm_start_state`."""
+    _CACHE.warm.clear()
+    _CACHE.warm.update(state)  # keys are nodes, held weakly again
+
+
+def last_solution() -> BellmanSolution | None:
+    """The most recent forward solution computed in this thread (for sampler statistics)."""
+    return _CACHE.recent[-1][1] if _CACHE.recent else None
+
+
+class QStar(Op):
+    """Optimal Q-values of a tabular MDP as a differentiable pytensor Op.
+
+    Use :func:`q_star` rather than this class. Inputs are ``reward (S, A)``, ``discount ()``,
+    then ``beta ()`` for the soft operator, then ``transitions (S, A, S)`` when the dynamics
+    are a variable; the output is ``Q (S, A)``.
+    """
+
+    __props__ = ("mdp", "bellman", "dynamic_transitions")
+
+    def __init__(
+        self, mdp: TabularMDP, bellman: Bellman = "hard", dynamic_transitions: bool = False
+    ) -> None:
+        if bellman not in ("hard", "soft"):
+            raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
+        self.mdp = mdp
+        self.bellman = bellman
+        self.dynamic_transitions = bool(dynamic_transitions)
+
+    # ------------------------------------------------------------------ graph
+    def make_node(self, reward, discount, *extra) -> Apply:
+        inputs = [
+            pt.as_tensor_variable(reward).astype("float64"),
+            pt.as_tensor_variable(discount).astype("float64"),
+        ]
+        inputs += [pt.as_tensor_variable(x).astype("float64") for x in extra]
+        n_extra = (self.bellman == "soft") + self.dynamic_transitions
+        if len(extra) != n_extra:
+            raise TypeError(f"QStar expects {2 + n_extra} inputs, got {2 + len(extra)}")
+        out = pt.tensor(dtype="float64", shape=(self.mdp.n_states, self.mdp.n_actions))
+        return Apply(self, inputs, [out])
+
+    def infer_shape(self, fgraph, node, input_shapes):
+        return [(self.mdp.n_states, self.mdp.n_actions)]
+
+    def L_op(self, inputs, outputs, output_grads):
+        (g_q,) = output_grads
+        if isinstance(g_q.type, DisconnectedType):
+            return [pt.zeros_like(x) for x in inputs]
+        grad_op = QStarGrad(self.mdp, self.bellman, self.dynamic_transitions)
+        grads = grad_op(*inputs, outputs[0], g_q)
+        return list(grads) if isinstance(grads, list | tuple) else [grads]
+
+    # ------------------------------------------------------------------ numerics
+    def _split(self, inputs):
+        reward, discount, *rest = inputs
+        beta = float(rest.pop(0)) if self.bellman == "soft" else 1.0
+        transitions = rest.pop(0) if self.dynamic_transitions else None
+        return reward, float(discount), beta, transitions
+
+    def perform(self, node, inputs, output_storage):
+        reward, discount, beta, transitions = self._split(inputs)
+        n_s, n_a = self.mdp.n_states, self.mdp.n_actions
+        if not np.all(np.isfinite(reward)) or not np.isfinite(beta):
+            # A sampler wandered to an infinite reward: a NaN Q makes the log-density NaN,
+            # which NUTS counts as a divergence and Metropolis rejects.
+            output_storage[0][0] = np.full((n_s, n_a), np.nan)
+            return
+        _check_discount(discount)
+        if self.bellman == "soft" and not beta > 0:
+            raise ValueError(f"q_star: beta must be positive for bellman='soft', got {beta}")
+        t_cont = continuation_matrix(self.mdp, transitions)
+        key = node
+        previous = _CACHE.warm.get(key)
+        if previous is not None and previous.q.shape != reward.shape:
+            previous = None
+        sol = solve_bellman(
+            t_cont, discount, reward, bellman=self.bellman, beta=beta, previous=previous
+        )
+        # pytensor may overwrite outputs in place: the cache keeps its own copy.
+        _CACHE.warm[key] = sol
+        _CACHE.recent.append((self, sol))
+        output_storage[0][0] = sol.q.copy()
+
+
+class QStarGrad(Op):
+    """Vector-Jacobian product of :class:`QStar` by the implicit function theorem."""
+
+    __props__ = ("mdp", "bellman", "dynamic_transitions")
+
+    def __init__(self, mdp: TabularMDP, bellman: Bellman, dynamic_transitions: bool) -> None:
+        self.mdp = mdp
+        self.bellman = bellman
+        self.dynamic_transitions = bool(dynamic_transitions)
+
+    def make_node(self, *inputs) -> Apply:
+        inputs = [pt.as_tensor_variable(x).astype("float64") for x in inputs]
+        # outputs mirror the differentiable inputs (all but Q and its cotangent)
+        outputs = [x.type() for x in inputs[:-2]]
+        return Apply(self, inputs, outputs)
+
+    def infer_shape(self, fgraph, node, input_shapes):
+        return list(input_shapes[:-2])
+
+    def grad(self, inputs, output_grads):
+        return [grad_not_implemented(self, i, x) for i, x in enumerate(inputs)]
+
+    def perform(self, node, inputs, output_storage):
+        *forward_inputs, q, g_q = inputs
+        reward, discount, beta, transitions = QStar._split(self, forward_inputs)
+        n_s, n_a = self.mdp.n_states, self.mdp.n_actions
+        t_cont = continuation_matrix(self.mdp, transitions)
+        if not np.all(np.isfinite(q)):
+            for storage, x in zip(output_storage, forward_inputs, strict=True):
+                storage[0] = np.full(np.shape(x), np.nan)
+            return
+        sol = _find_solution(self, q, discount)
+        if sol is None:
+            # No cached forward solution (another thread, or an evicted one): rebuild the
+            # policy from Q itself; only the factorisation is redone, never the solve.
+            if self.bellman == "hard":
+                policy = np.zeros((n_s, n_a))
+                policy[np.arange(n_s), np.argmax(q, axis=1)] = 1.0
+                v = q.max(axis=1)
+            else:
+                policy = boltzmann_policy(q, beta)
+                v = soft_values(q, beta)
+            sol = BellmanSolution(
+                q=q, v=v, policy=policy, n_iter=0, t_cont=t_cont, discount=discount
+            )
+        lam, g_gamma, g_beta = implicit_vjp(sol, g_q, t_cont, discount, beta, self.bellman)
+        # the adjoint lambda is the reward's cotangent itself
+        results = [lam, np.asarray(g_gamma)]
+        if self.bellman == "soft":
+            results.append(np.asarray(g_beta))
+        if self.dynamic_transitions:
+            mask = (~self.mdp.terminal_mask).astype(float)
+            g_t = discount * (lam * mask[:, None])[:, :, None] * sol.v[None, None, :]
+            results.append(g_t)
+        for storage, value in zip(output_storage, results, strict=True):
+            storage[0] = value
+
+
+def _find_solution(op, q: np.ndarray, discount: float) -> BellmanSolution | None:
+    for owner, sol in reversed(_CACHE.recent):
+        if (
+            owner.mdp == op.mdp
+            and owner.bellman == op.bellman
+            and sol.discount == discount
+            and np.array_equal(sol.q, q)
+        ):
+            return sol
+    return None
+
+
+def _check_discount(discount: float) -> None:
+    if not 0.0 <= discount < 1.0:
+        raise ValueError(f"q_star: discount must lie in [0, 1), got {discount}")
+
+
+def continuation_matrix(mdp: TabularMDP, transitions: np.ndarray | None) -> Any:
+    """The ``(S * A, S)`` continuation dynamics: the MDP's, or a dense variable's."""
+    if transitions is None:
+        return mdp.continuation_matrix
+    n_s, n_a = mdp.n_states, mdp.n_actions
+    t2d = np.asarray(transitions).reshape(n_s * n_a, n_s)
+    if mdp.terminal_mask.any():
+        t2d = t2d * np.repeat(~mdp.terminal_mask, n_a).astype(float)[:, None]
+    return t2d
+
+
+def q_star(
+    reward: Any,
+    mdp: TabularMDP,
+    *,
+    bellman: Bellman = "hard",
+    beta: Any = 1.0,
+    discount: Any = None,
+    transition_matrix: Any = None,
+) -> pt.TensorVariable:
+    """Optimal Q-values ``Q*(s, a; R)`` as a differentiable pytensor expression.
+
+    Parameters
+    ----------
+    reward : tensor_like of shape (S,) or (S, A)
+        A state reward (paid for every action) or a state-action reward. Feature rewards are
+        ordinary pytensor: ``pt.dot(feature_matrix, weights)``.
+    mdp : TabularMDP
+        The dynamics (dense or sparse) and terminal states.
+    bellman : {"hard", "soft"}
+        ``"hard"``: the Bellman optimality equation, ``V = max_a Q``. ``"soft"``: the MaxEnt
+        Bellman equation, ``V = (1 / beta) logsumexp(beta Q)``, smooth in the reward (NUTS
+        prefers it).
+    beta : float or tensor
+        Inverse temperature of the soft operator (ignored for ``"hard"``); may be a random
+        variable, and then it gets a gradient.
+    discount : float or tensor, optional
+        Defaults to ``mdp.discount``; a tensor gets a gradient.
+    transition_matrix : tensor of shape (S, A, S), optional
+        Dense transitions as a variable (for example Dirichlet rows of an expert's believed
+        dynamics), used instead of ``mdp``'s, with a gradient. Terminal states of ``mdp``
+        still end episodes.
+
+    Returns
+    -------
+    TensorVariable of shape (S, A)
+
+    Examples
+    --------
+    >>> import numpy as np, pytensor.tensor as pt
+    >>> from pymc_birl import envs, q_star
+    >>> from pymc_birl.mdp.planning import policy_iteration
+    >>> mdp = envs.chain(3)
+    >>> r = pt.vector("r")
+    >>> q = q_star(r, mdp)
+    >>> value = q.eval({r: np.array([0.0, 0.0, 1.0])})
+    >>> bool(np.allclose(value, policy_iteration(mdp, [0.0, 0.0, 1.0])))
+    True
+    >>> g = pt.grad(q[0, 1], r)  # implicit-function gradient
+    >>> g.eval({r: np.array([0.0, 0.0, 1.0])}).shape
+    (3,)
+    """
+    if not isinstance(mdp, TabularMDP):
+        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+    if bellman not in ("hard", "soft"):
+        raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
+    n_s, n_a = mdp.n_states, mdp.n_actions
+    reward = pt.as_tensor_variable(reward)
+    static = reward.type.shape
+    if reward.ndim == 1:
+        if static[0] is not None and static[0] != n_s:
+            raise ValueError(f"reward must have shape ({n_s},) or ({n_s}, {n_a}), got {static}")
+        reward = pt.broadcast_to(reward[:, None], (n_s, n_a))
+    elif reward.ndim == 2:
+        if any(d is not None and d != e for d, e in zip(static, (n_s, n_a), strict=True)):
+            raise ValueError(f"reward must have shape ({n_s},) or ({n_s}, {n_a}), got {static}")
+    else:
+        raise ValueError(
+            f"reward must have shape ({n_s},) or ({n_s}, {n_a}), got a {reward.ndim}-d tensor"
+        )
+    if discount is None:
+        discount = mdp.discount
+    elif isinstance(discount, int | float):
+        _check_discount(float(discount))
+    extra = []
+    if bellman == "soft":
+        if isinstance(beta, int | float) and not beta > 0:
+            raise ValueError(f"beta must be positive for bellman='soft', got {beta}")
+        extra.append(beta)
+    if transition_matrix is not None:
+        transition_matrix = pt.as_tensor_variable(transition_matrix)
+        if transition_matrix.ndim != 3:
+            raise ValueError(
+                f"transition_matrix must be a dense (S, A, S) = ({n_s}, {n_a}, {n_s}) tensor"
+            )
+        extra.append(transition_matrix)
+    op = QStar(mdp, bellman, dynamic_transitions=transition_matrix is not None)
+    return op(reward, discount, *extra)

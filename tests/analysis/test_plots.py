@@ -1,0 +1,208 @@
+"""Every plot renders with Agg, and draws what the data say."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import arviz as az  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import xarray as xr  # noqa: E402
+from matplotlib.image import AxesImage  # noqa: E402
+from matplotlib.patches import Circle, FancyArrow  # noqa: E402
+
+from pymc_birl import Demonstrations, TabularMDP, envs  # noqa: E402
+from pymc_birl.analysis.plots import (  # noqa: E402
+    plot_action_match,
+    plot_cvar_tradeoff,
+    plot_policy,
+    plot_reward_map,
+)
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def _grid_mdp():
+    # 3 x 4 with a wall at (1, 1): 11 states; (2, 3) is terminal
+    return envs.gridworld(3, 4, slip=0.1, walls=[(1, 1)], terminal_cells=[(2, 3)])
+
+
+def _on_grid(values, mdp, shape=(3, 4)):
+    img = np.full(shape, np.nan)
+    for v, (r, c) in zip(values, mdp.state_labels, strict=True):
+        img[r, c] = v
+    return img
+
+
+def _images(ax):
+    return [im for im in ax.get_images() if isinstance(im, AxesImage)]
+
+
+def _render(fig):
+    fig.canvas.draw()  # make sure the figure really renders
+
+
+def test_reward_map_panels_and_colour_limits(rng):
+    mdp = _grid_mdp()
+    draws = rng.normal(size=(2, 30, mdp.n_states)) * np.linspace(0.1, 2, mdp.n_states)
+    idata = az.from_dict(posterior={"reward": draws}, dims={"reward": ["state"]})
+    fig, axes = plot_reward_map(idata, mdp)
+    _render(fig)
+    assert len(axes) == 2
+    flat = draws.reshape(60, -1)
+    for ax, values in zip(axes, (flat.mean(0), flat.std(0, ddof=1)), strict=True):
+        im = _images(ax)[0]
+        data = np.ma.filled(im.get_array().astype(float), np.nan)
+        np.testing.assert_allclose(data, _on_grid(values, mdp), equal_nan=True)
+        assert im.get_clim() == pytest.approx((values.min(), values.max()))
+        assert np.isnan(data[1, 1])  # the wall
+        assert len(ax.texts) == mdp.n_states  # one annotation per cell
+    assert axes[0].get_title() == "Posterior mean reward"
+
+
+def test_reward_map_hdi_and_demonstrations(rng):
+    mdp = _grid_mdp()
+    draws = rng.normal(size=(50, mdp.n_states, 4))  # state-action rewards: averaged
+    demos = Demonstrations.from_trajectories([[(0, 3), (1, 3), (2, 1)], [(4, 1), (7, 1)], [(5, 0)]])
+    fig, axes = plot_reward_map(
+        draws, mdp, demonstrations=demos, uncertainty="hdi", hdi_prob=0.8, annotate=False
+    )
+    _render(fig)
+    r = draws.mean(axis=2)
+    width = np.empty(mdp.n_states)
+    for s in range(mdp.n_states):  # narrowest window holding 40 of the 50 sorted draws
+        x = np.sort(r[:, s])
+        width[s] = min(x[i + 39] - x[i] for i in range(11))
+    im = _images(axes[1])[0]
+    data = np.ma.filled(im.get_array().astype(float), np.nan)
+    np.testing.assert_allclose(data, _on_grid(width, mdp), equal_nan=True)
+    assert im.get_clim() == pytest.approx((width.min(), width.max()))
+    assert axes[1].get_title() == "80% HDI width"
+    for ax in axes:
+        assert len(ax.get_lines()) == 3  # one line per trajectory
+        assert not ax.texts
+        x, y = ax.get_lines()[0].get_data()  # trajectory 0 visits states 0, 1, 2
+        cells = np.array(mdp.state_labels)[[0, 1, 2]]
+        np.testing.assert_allclose(np.round(y), cells[:, 0])
+        np.testing.assert_allclose(np.round(x), cells[:, 1])
+
+
+def test_policy_arrows_follow_the_probabilities():
+    mdp = _grid_mdp()
+    probs = np.zeros((mdp.n_states, 4))
+    probs[:, 3] = 1.0  # right everywhere...
+    probs[0] = [0.0, 0.25, 0.0, 0.75]  # ...except a split in state 0
+    probs[1] = [0.01, 0.01, 0.01, 0.97]  # arrows below min_prob are not drawn
+    fig, ax = plot_policy(xr.DataArray(probs, dims=("state", "action")), mdp)
+    _render(fig)
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrow)]
+    assert len(arrows) == mdp.n_states + 1
+    # state 0 sits at (row 0, col 0); its arrows come first: down (0.25), then right (0.75)
+    down, right = arrows[0].get_xy(), arrows[1].get_xy()
+    assert right[:, 0].max() == pytest.approx(0.44 * 0.75)  # length grows with probability
+    assert down[:, 1].max() == pytest.approx(0.44 * 0.25)  # rows grow downwards
+    assert np.ptp(right[:, 1]) < 0.2 and np.ptp(down[:, 0]) < 0.2
+    alphas = [arrows[0].get_alpha(), arrows[1].get_alpha()]
+    assert alphas == pytest.approx([0.3 + 0.7 * 0.25, 0.3 + 0.7 * 0.75])
+
+
+def test_policy_from_posterior_and_background(rng):
+    mdp = envs.gridworld(2, 3, slip=0.0)
+    goal = np.zeros(6)
+    goal[5] = 1.0
+    draws = np.array([goal] * 3 + [np.roll(goal, -5)])  # the goal is (1, 2) or (0, 0)
+    fig, ax = plot_policy(draws, mdp, background=draws.mean(0))
+    _render(fig)
+    assert ax.get_title() == "Posterior probability of the optimal action"
+    arrows = [p for p in ax.patches if isinstance(p, FancyArrow)]
+    alphas = np.array([p.get_alpha() for p in arrows])
+    # every drawn arrow's probability is a multiple of 1/4 (or half of one, for ties)
+    probs = (alphas - 0.3) / 0.7
+    assert np.all(np.isclose(probs * 8, np.round(probs * 8)))
+    im = _images(ax)[0]
+    assert im.get_clim() == pytest.approx((0.0, 0.75))
+
+
+def test_policy_stay_action_draws_a_dot():
+    t = np.zeros((2, 2, 2))
+    t[:, 0, :] = np.eye(2)  # stay
+    t[0, 1, 1] = t[1, 1, 0] = 1.0  # right from (0, 0), left from (0, 1)
+    mdp = TabularMDP(t, 0.9, state_labels=[(0, 0), (0, 1)], action_labels=["stay", "right"])
+    fig, ax = plot_policy(np.array([0, 1]), mdp)
+    _render(fig)
+    assert sum(isinstance(p, Circle) for p in ax.patches) == 1
+    assert sum(isinstance(p, FancyArrow) for p in ax.patches) == 1
+
+
+def test_gridworld_plots_need_row_col_labels():
+    with pytest.raises(ValueError, match=r"\(row, col\)"):
+        plot_policy(np.array([0, 1, 0]), envs.chain(3))
+    with pytest.raises(ValueError, match=r"\(row, col\)"):
+        plot_reward_map(np.zeros((4, 3)), envs.chain(3))
+    t = np.ones((1, 1, 1))
+    odd = TabularMDP(t, 0.9, state_labels=[(0, 0)], action_labels=["jump"])
+    with pytest.raises(ValueError, match="jump"):
+        plot_policy(np.array([0]), odd)
+
+
+def test_action_match_map(rng):
+    mdp = _grid_mdp()
+    demos = Demonstrations([0, 0, 3, 5, 3], [3, 1, 1, 0, 1])
+    pp = rng.integers(0, 4, size=(2, 20, 5))
+    pp[0] = demos.actions  # chain 0 always matches
+    idata = az.from_dict(
+        posterior={"reward": np.zeros((2, 20, mdp.n_states))},
+        posterior_predictive={"actions": pp},
+        observed_data={"actions": demos.actions},
+        constant_data={"states": demos.states},
+        dims={"actions": ["step"], "states": ["step"], "reward": ["state"]},
+    )
+    fig, ax = plot_action_match(idata, mdp)
+    _render(fig)
+    flat = pp.reshape(40, 5)
+    expected = np.full(mdp.n_states, np.nan)
+    for s in (0, 3, 5):
+        idx = np.flatnonzero(demos.states == s)
+        expected[s] = np.mean([(flat[:, i] == demos.actions[i]).mean() for i in idx])
+    im = _images(ax)[0]
+    data = np.ma.filled(im.get_array().astype(float), np.nan)
+    np.testing.assert_allclose(data, _on_grid(expected, mdp), equal_nan=True)
+    assert im.get_clim() == (0.0, 1.0)
+    assert len(ax.texts) == 3  # annotated only where there are demonstrations
+
+
+def test_cvar_tradeoff_plot():
+    curve = xr.Dataset(
+        {"expected_value": ("lam", [0.1, 0.2, 0.2, 0.5]), "cvar": ("lam", [0.0, -0.1, -0.1, -2])},
+        coords={"lam": [0.0, 0.5, 0.6, 1.0]},
+        attrs={"alpha": 0.9},
+    )
+    fig, ax = plot_cvar_tradeoff(curve)
+    _render(fig)
+    (line,) = ax.get_lines()
+    x, y = line.get_data()
+    np.testing.assert_array_equal(x, curve["cvar"].values)
+    np.testing.assert_array_equal(y, curve["expected_value"].values)
+    labels = [t.get_text() for t in ax.texts]
+    assert labels == ["λ=0", "λ=0.5–0.6", "λ=1"]  # coinciding points share one label
+    assert "0.9" in ax.get_xlabel()
+    with pytest.raises(TypeError, match="cvar_tradeoff"):
+        plot_cvar_tradeoff(curve[["cvar"]])
+
+
+def test_plots_draw_on_given_axes(rng):
+    mdp = _grid_mdp()
+    fig, axes = plt.subplots(1, 3)
+    out_fig, out_axes = plot_reward_map(rng.normal(size=(5, mdp.n_states)), mdp, ax=axes[:2])
+    assert out_fig is fig and list(out_axes) == list(axes[:2])
+    _, ax = plot_policy(np.zeros(mdp.n_states, dtype=int), mdp, ax=axes[2])
+    assert ax is axes[2]
+    with pytest.raises(ValueError, match="sequence of 2"):
+        plot_reward_map(rng.normal(size=(5, mdp.n_states)), mdp, ax=axes[0])

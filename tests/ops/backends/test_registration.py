@@ -1,0 +1,208 @@
+"""Lazy registration with pytensor's dispatchers, sampler selection, solver state."""
+
+import importlib.util
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytensor
+import pytensor.tensor as pt
+import pytest
+
+import pymc_birl.ops.backends as backends
+from pymc_birl import envs, q_star
+from pymc_birl.ops.q_star_op import QStar, QStarGrad
+
+
+def _run(code: str) -> str:
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, check=True
+    )
+    return out.stdout.strip()
+
+
+def test_import_is_lazy():
+    """Importing the package imports neither JAX nor pytensor's backend dispatchers."""
+    out = _run(
+        """
+        import sys
+        import pymc_birl, pymc_birl.ops.backends
+        mods = ("jax", "pytensor.link.jax.dispatch", "pytensor.link.numba.dispatch")
+        print(sorted(m for m in mods if m in sys.modules))
+        """
+    )
+    assert out == "[]"
+
+
+def test_registration_happens_when_pytensor_loads_a_backend():
+    pytest.importorskip("jax")
+    pytest.importorskip("numba")
+    out = _run(
+        """
+        import pymc_birl.ops.backends
+        from pymc_birl.ops.q_star_op import QStar, QStarGrad
+        from pytensor.link.numba.dispatch.basic import numba_funcify
+        from pytensor.link.jax.dispatch import jax_funcify
+        default_n = numba_funcify.dispatch(object)
+        default_j = jax_funcify.dispatch(object)
+        print(all(numba_funcify.dispatch(op) is not default_n for op in (QStar, QStarGrad)),
+              all(jax_funcify.dispatch(op) is not default_j for op in (QStar, QStarGrad)))
+        """
+    )
+    assert out == "True True"
+
+
+def test_registration_when_the_backend_was_imported_first():
+    pytest.importorskip("numba")
+    out = _run(
+        """
+        from pytensor.link.numba.dispatch.basic import numba_funcify
+        import pymc_birl.ops.backends
+        from pymc_birl.ops.q_star_op import QStar
+        print(numba_funcify.dispatch(QStar) is not numba_funcify.dispatch(object))
+        """
+    )
+    assert out == "True"
+
+
+def test_registered_in_this_process():
+    pytest.importorskip("numba")
+    from pytensor.link.numba.dispatch.basic import numba_funcify
+
+    for op in (QStar, QStarGrad):
+        assert numba_funcify.dispatch(op) is not numba_funcify.dispatch(object)
+
+
+def test_available_and_default_sampler():
+    avail = backends.available_samplers()
+    assert avail[-1] == "pymc"
+    assert backends.default_sampler() == avail[0]
+    assert backends.default_sampler(n_states=10) in avail
+    # from PYMC_NUTS_MIN_STATES states on, PyMC's NUTS on the native numba Op
+    large = backends.PYMC_NUTS_MIN_STATES
+    assert backends.default_sampler(n_states=large - 1) == avail[0]
+    expected = "pymc" if importlib.util.find_spec("numba") else avail[0]
+    assert backends.default_sampler(n_states=large) == expected
+
+
+def test_numba_state_is_per_thread_and_clearable():
+    pytest.importorskip("numba")
+    import threading
+
+    from pymc_birl.ops.backends import numba_backend
+
+    mdp = envs.gridworld(12, 12, slip=0.1, discount=0.95)
+    r = pt.vector("r")
+    f = pytensor.function([r], q_star(r, mdp), mode="NUMBA")
+    x = np.random.default_rng(0).normal(size=mdp.n_states)
+    numba_backend.clear_cache()
+    ref = f(x)
+    out = {}
+    t = threading.Thread(target=lambda: out.setdefault("q", f(x)))
+    t.start()
+    t.join()
+    np.testing.assert_allclose(out["q"], ref, rtol=1e-12, atol=1e-12)
+    stats = numba_backend.solver_stats()
+    assert max(s["threads"] for s in stats.values()) == 2
+    numba_backend.clear_cache()
+    assert numba_backend.solver_stats() == {}
+
+
+def test_numba_state_lookup_pins_each_threads_python_state_once(monkeypatch):
+    """The objmode state lookup keeps a thread's Python thread state alive with one
+    unmatched ``PyGILState_Ensure`` per thread (on threads Python did not start, as
+    nutpie's, every objmode call would otherwise create and destroy one)."""
+    pytest.importorskip("numba")
+    import threading
+
+    from pymc_birl.ops.backends import numba_backend
+
+    calls = []
+
+    class FakeApi:
+        @staticmethod
+        def PyGILState_Ensure():  # noqa: N802 (the C API's name)
+            calls.append(threading.get_ident())
+            return 1
+
+    monkeypatch.setattr(numba_backend.ctypes, "pythonapi", FakeApi)
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    r = pt.vector("r")
+    f = pytensor.function([r], q_star(r, mdp), mode="NUMBA")
+
+    def three_calls():
+        for _ in range(3):
+            f(np.zeros(mdp.n_states))
+
+    threads = [threading.Thread(target=three_calls) for _ in range(2)]
+    for t in threads:
+        t.start()
+        t.join()
+    assert len(calls) == 2  # once per thread, not per call (the OS may reuse the ident)
+
+
+def test_numba_invalid_inputs():
+    pytest.importorskip("numba")
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    r, g, b = pt.vector("r"), pt.scalar("g"), pt.scalar("b")
+    f_hard = pytensor.function([r, g], q_star(r, mdp, discount=g), mode="NUMBA")
+    f_soft = pytensor.function([r, b], q_star(r, mdp, bellman="soft", beta=b), mode="NUMBA")
+    x = np.zeros(9)
+    with pytest.raises(ValueError, match="discount"):
+        f_hard(x, 1.0)
+    with pytest.raises(ValueError, match="beta"):
+        f_soft(x, -1.0)
+    bad = x.copy()
+    bad[0] = np.inf
+    assert np.all(np.isnan(f_hard(bad, 0.9)))
+    assert np.all(np.isnan(f_soft(x, np.nan)))
+
+
+def test_jax_invalid_inputs_give_nan():
+    pytest.importorskip("jax")
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    r, g = pt.vector("r"), pt.scalar("g")
+    f = pytensor.function([r, g], q_star(r, mdp, discount=g), mode="JAX")
+    assert np.all(np.isnan(np.asarray(f(np.zeros(9), 1.0))))
+    bad = np.zeros(9)
+    bad[0] = np.nan
+    assert np.all(np.isnan(np.asarray(f(bad, 0.9))))
+    assert np.all(np.isfinite(np.asarray(f(np.zeros(9), 0.9))))
+
+
+@pytest.mark.slow
+def test_sample_helper_picks_a_sampler():
+    from pymc_birl import build_birl_model, simulate_demonstrations
+
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    true = np.zeros(9)
+    true[-1] = 1.0
+    demos = simulate_demonstrations(mdp, true, beta=5.0, n_trajectories=5, horizon=5, rng=0)
+    model = build_birl_model(mdp, demos, beta=5.0, bellman="soft")
+    idata = backends.sample(model, draws=30, tune=30, chains=1, progressbar=False)
+    assert idata.posterior["reward"].shape[-1] == 9
+
+
+def test_sample_helper_compiles_pymc_nuts_with_numba(monkeypatch):
+    """backends.sample(nuts_sampler="pymc") asks PyMC for the numba backend, keeping a mode
+    the caller gave; the external samplers get no compile_kwargs."""
+    pytest.importorskip("numba")
+    import pymc as pm
+
+    from pymc_birl import build_birl_model, simulate_demonstrations
+
+    seen = []
+    monkeypatch.setattr(pm, "sample", lambda **kwargs: seen.append(kwargs))
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    demos = simulate_demonstrations(
+        mdp, np.eye(9)[-1], beta=5.0, n_trajectories=2, horizon=3, rng=0
+    )
+    model = build_birl_model(mdp, demos, beta=5.0)
+    backends.sample(model, nuts_sampler="pymc")
+    assert seen[-1]["compile_kwargs"] == {"mode": "NUMBA"}
+    backends.sample(model, nuts_sampler="pymc", compile_kwargs={"mode": "FAST_COMPILE"})
+    assert seen[-1]["compile_kwargs"] == {"mode": "FAST_COMPILE"}
+    backends.sample(model, nuts_sampler="nutpie")
+    assert "compile_kwargs" not in seen[-1]
+    assert backends.pymc_compile_kwargs({"mode": "JAX", "x": 1}) == {"mode": "JAX", "x": 1}

@@ -1,0 +1,214 @@
+import numpy as np
+import pytensor
+import pytensor.tensor as pt
+import pytest
+import scipy.sparse as sp
+
+from pymc_birl import TabularMDP, envs, q_star
+from pymc_birl import planning as P
+from pymc_birl.ops.q_star_op import QStar, QStarGrad, clear_cache
+
+
+def _mdp(sparse, n=10, seed=1):
+    return envs.random_mdp(n, 3, 4, rng=seed, sparse=sparse, discount=0.9)
+
+
+def _central_diff(f, x, eps=1e-6):
+    x = np.asarray(x, dtype=float)
+    g = np.zeros_like(x)
+    for idx in np.ndindex(x.shape):
+        d = np.zeros_like(x)
+        d[idx] = eps
+        g[idx] = (f(x + d) - f(x - d)) / (2 * eps)
+    return g
+
+
+def _rel_err(a, b):
+    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-12)
+
+
+def _away_from_ties(rng, mdp, shape):
+    # a reward whose greedy policy has a clear margin, so finite differences stay on one
+    # piece of the piecewise-linear hard Q*
+    for _ in range(100):
+        r = rng.normal(size=shape)
+        q = P.policy_iteration(mdp, r)
+        qs = np.sort(q, axis=1)
+        if (qs[:, -1] - qs[:, -2]).min() > 1e-3:
+            return r
+    raise RuntimeError("no tie-free reward found")
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+@pytest.mark.parametrize("bellman", ["hard", "soft"])
+def test_forward_matches_planner(sparse, bellman, rng):
+    mdp = _mdp(sparse)
+    r = pt.matrix("r")
+    f = pytensor.function([r], q_star(r, mdp, bellman=bellman, beta=2.0))
+    for _ in range(3):  # repeated calls exercise the warm start
+        reward = rng.normal(size=(10, 3))
+        got = f(reward)
+        if bellman == "hard":
+            ref = P.value_iteration(mdp, reward, tol=1e-12)
+        else:
+            ref = P.value_iteration(mdp, reward, bellman="soft", beta=2.0, tol=1e-12)
+        np.testing.assert_allclose(got, ref, atol=1e-10, rtol=0)
+        assert P.bellman_residual(mdp, reward, got, bellman=bellman, beta=2.0) < 1e-10
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+@pytest.mark.parametrize("bellman", ["hard", "soft"])
+@pytest.mark.parametrize("kind", ["state", "state_action"])
+def test_reward_gradient_central_differences(sparse, bellman, kind, rng):
+    mdp = _mdp(sparse)
+    shape = (10,) if kind == "state" else (10, 3)
+    r = pt.vector("r") if kind == "state" else pt.matrix("r")
+    w = rng.normal(size=(10, 3))
+    loss = (q_star(r, mdp, bellman=bellman, beta=1.5) * w).sum()
+    f = pytensor.function([r], loss)
+    g = pytensor.function([r], pt.grad(loss, r))
+    x = _away_from_ties(rng, mdp, shape)
+    assert _rel_err(g(x), _central_diff(f, x)) < 1e-6
+
+
+@pytest.mark.parametrize("bellman", ["hard", "soft"])
+def test_verify_grad(bellman, rng):
+    # pytensor's own checker (one-sided differences); the solvers are exact enough for it.
+    mdp = _mdp(False, n=6)
+    x = _away_from_ties(rng, mdp, (6, 3))
+    pytensor.gradient.verify_grad(
+        lambda r: q_star(r, mdp, bellman=bellman, beta=1.0),
+        [x],
+        rng=rng,
+        abs_tol=1e-5,
+        rel_tol=1e-5,
+    )
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+@pytest.mark.parametrize("bellman", ["hard", "soft"])
+def test_discount_and_beta_gradients(sparse, bellman, rng):
+    mdp = _mdp(sparse)
+    reward = _away_from_ties(rng, mdp, (10, 3))
+    w = rng.normal(size=(10, 3))
+    gamma, beta = pt.scalar("gamma"), pt.scalar("beta")
+    loss = (q_star(reward, mdp, bellman=bellman, beta=beta, discount=gamma) * w).sum()
+    inputs = [gamma, beta] if bellman == "soft" else [gamma]
+    f = pytensor.function(inputs, loss, on_unused_input="ignore")
+    g = pytensor.function(inputs, pt.grad(loss, inputs), on_unused_input="ignore")
+    point = [0.85, 1.7][: len(inputs)]
+    grads = g(*point)
+    num_gamma = _central_diff(lambda x: f(x.item(), *point[1:]), np.array(point[0]))
+    assert _rel_err(grads[0], num_gamma) < 1e-6
+    if bellman == "soft":
+        num_beta = _central_diff(lambda x: f(point[0], x.item()), np.array(point[1]))
+        assert _rel_err(grads[1], num_beta) < 1e-6
+
+
+@pytest.mark.parametrize("bellman", ["hard", "soft"])
+def test_dense_transition_gradient(bellman, rng):
+    base = _mdp(False, n=5)
+    mdp = TabularMDP(base.transition_matrix, 0.9, terminal_states=[4])
+    reward = _away_from_ties(rng, mdp, (5, 3))
+    w = rng.normal(size=(5, 3))
+    t = pt.tensor3("t")
+    loss = (q_star(reward, mdp, bellman=bellman, beta=1.3, transition_matrix=t) * w).sum()
+    f = pytensor.function([t], loss)
+    g = pytensor.function([t], pt.grad(loss, t))
+    t0 = rng.dirichlet(np.ones(5), size=(5, 3))
+    # unconstrained perturbations of T are fine: the Bellman equation is defined for any T
+    assert _rel_err(g(t0), _central_diff(f, t0)) < 1e-6
+    # and the forward equals the planner on that T
+    ref_mdp = TabularMDP(t0, 0.9, terminal_states=[4])
+    q_fn = pytensor.function(
+        [t], q_star(reward, mdp, bellman=bellman, beta=1.3, transition_matrix=t)
+    )
+    ref = (
+        P.policy_iteration(ref_mdp, reward)
+        if bellman == "hard"
+        else P.soft_policy_iteration(ref_mdp, reward, beta=1.3)
+    )
+    np.testing.assert_allclose(q_fn(t0), ref, atol=1e-10)
+
+
+def test_infer_shape_leaves_no_solver_in_shape_graph():
+    mdp = _mdp(True)
+    r = pt.vector("r")
+    q = q_star(r, mdp)
+    shape_fn = pytensor.function([r], q.shape, on_unused_input="ignore")
+    ops = {type(node.op) for node in shape_fn.maker.fgraph.apply_nodes}
+    assert QStar not in ops
+    np.testing.assert_array_equal(shape_fn(np.zeros(10)), [10, 3])
+    grad = pt.grad(q.sum(), r)
+    gshape = pytensor.function([r], grad.shape, on_unused_input="ignore")
+    ops = {type(node.op) for node in gshape.maker.fgraph.apply_nodes}
+    assert not ops & {QStar, QStarGrad}
+
+
+def test_different_mdps_are_not_merged():
+    a = envs.chain(4, slip=0.1)
+    b = envs.chain(4, slip=0.3)
+    r = pt.vector("r")
+    f = pytensor.function([r], [q_star(r, a), q_star(r, b)])
+    qa, qb = f(np.array([0.0, 0, 0, 1]))
+    assert not np.allclose(qa, qb)
+    assert QStar(a) == QStar(envs.chain(4, slip=0.1))
+    assert hash(QStar(a)) == hash(QStar(envs.chain(4, slip=0.1)))
+
+
+def test_gradient_without_cache_rebuilds_policy(rng):
+    # a gradient evaluated in a fresh thread-cache still matches finite differences
+    mdp = _mdp(True)
+    r = pt.matrix("r")
+    loss = q_star(r, mdp).sum()
+    g = pytensor.function([r], pt.grad(loss, r))
+    f = pytensor.function([r], loss)
+    x = _away_from_ties(rng, mdp, (10, 3))
+    f(x)
+    clear_cache()
+    assert _rel_err(g(x), _central_diff(f, x)) < 1e-6
+
+
+def test_non_finite_reward_gives_nan_not_an_exception():
+    mdp = envs.chain(3)
+    r = pt.vector("r")
+    out = q_star(r, mdp).eval({r: np.array([0.0, np.inf, 1.0])})
+    assert np.isnan(out).all()
+
+
+def test_bad_inputs():
+    mdp = envs.chain(3)
+    with pytest.raises(ValueError, match=r"reward must have shape \(3,\) or \(3, 2\)"):
+        q_star(np.zeros(4), mdp)
+    with pytest.raises(ValueError, match="reward must have shape"):
+        q_star(np.zeros((3, 2, 1)), mdp)
+    with pytest.raises(TypeError, match="mdp must be a TabularMDP"):
+        q_star(np.zeros(3), np.eye(3))
+    with pytest.raises(ValueError, match="bellman must be"):
+        q_star(np.zeros(3), mdp, bellman="max")
+    with pytest.raises(ValueError, match="beta must be positive"):
+        q_star(np.zeros(3), mdp, bellman="soft", beta=-1.0)
+    with pytest.raises(ValueError, match="discount must lie in"):
+        q_star(np.zeros(3), mdp, discount=1.2)
+
+
+def test_sparse_large_mdp_runs():
+    mdp = envs.gridworld(30, 30)
+    assert sp.issparse(mdp.transition_matrix)
+    r = pt.vector("r")
+    reward = np.zeros(900)
+    reward[-1] = 1.0
+    q = q_star(r, mdp).eval({r: reward})
+    np.testing.assert_allclose(q, P.value_iteration(mdp, reward), atol=1e-8)
+
+
+def test_warm_started_low_rank_path_stays_exact(rng):
+    # 900 sparse states: successive nearby rewards take the low-rank-update path
+    mdp = envs.gridworld(30, 30, discount=0.9)
+    r = pt.vector("r")
+    f = pytensor.function([r], q_star(r, mdp))
+    reward = rng.normal(scale=0.3, size=900)
+    for _ in range(4):
+        reward = reward + rng.normal(scale=0.02, size=900)
+        q = f(reward)
+        assert P.bellman_residual(mdp, reward, q) < 1e-10
