@@ -1,6 +1,6 @@
 """The optional pomdp-py adapter (its planning tests are skipped without pomdp-py)."""
 
-import subprocess
+import importlib
 import sys
 
 import numpy as np
@@ -24,19 +24,20 @@ except ImportError:
 needs_pomdp_py = pytest.mark.skipif(not HAVE_POMDP_PY, reason="pomdp-py is not installed")
 
 
-def test_module_imports_without_pomdp_py_and_explains():
-    code = (
-        "import sys; sys.modules['pomdp_py'] = None\n"
-        "from pymc_birl.cirl import paperclip_game, robot_pomdp, dbe_policy\n"
-        "from pymc_birl.cirl.pomdp_py_adapter import plan_online\n"
-        "g = paperclip_game([0.5])\n"
-        "try:\n"
-        "    plan_online(robot_pomdp(g, dbe_policy(g)))\n"
-        "except ImportError as e:\n"
-        "    print(e)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "pip install pomdp-py" in out.stdout
+def test_module_imports_without_pomdp_py_and_explains(monkeypatch):
+    # a fresh import of the adapter with pomdp-py hidden (None in sys.modules makes
+    # `import pomdp_py` raise ImportError); monkeypatch puts the real modules back afterwards
+    import pymc_birl.cirl
+
+    real = sys.modules["pymc_birl.cirl.pomdp_py_adapter"]
+    monkeypatch.setattr(pymc_birl.cirl, "pomdp_py_adapter", real)
+    monkeypatch.setitem(sys.modules, "pomdp_py", None)
+    monkeypatch.delitem(sys.modules, "pymc_birl.cirl.pomdp_py_adapter")
+    adapter = importlib.import_module("pymc_birl.cirl.pomdp_py_adapter")
+    assert adapter.pomdp_py is None
+    g = paperclip_game([0.5])
+    with pytest.raises(ImportError, match="pip install pomdp-py"):
+        adapter.plan_online(robot_pomdp(g, dbe_policy(g)))
 
 
 @needs_pomdp_py

@@ -134,16 +134,17 @@ def test_occupancy_by_monte_carlo(rng):
     mdp = envs.chain(4, slip=0.2, discount=0.7)
     pi = np.full((4, 2), 0.5)
     d = P.state_occupancy(mdp, pi)
-    t = mdp.transition_matrix
+    cdf = np.cumsum(mdp.transition_matrix, axis=-1)  # (S, A, S')
+    # n walks side by side from a uniform start, 40 steps (0.7**40 < 1e-6 of the mass left)
+    n = 20_000
+    s = rng.integers(4, size=n)
     counts = np.zeros(4)
-    n = 4000
-    for _ in range(n):
-        s = rng.integers(4)
-        for k in range(40):
-            counts[s] += 0.7**k
-            a = rng.integers(2)
-            s = rng.choice(4, p=t[s, a])
-    np.testing.assert_allclose(counts / n, d, atol=0.08)
+    for k in range(40):
+        counts += 0.7**k * np.bincount(s, minlength=4)
+        a = rng.integers(2, size=n)
+        s = np.minimum((rng.random(n)[:, None] > cdf[s, a]).sum(axis=1), 3)
+    # each state's discounted visits per walk have sd < 2: the MC error is below 0.015
+    np.testing.assert_allclose(counts / n, d, atol=0.05)
 
 
 def test_terminal_states_pay_once():

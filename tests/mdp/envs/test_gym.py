@@ -36,7 +36,19 @@ def test_other_toy_text_envs_convert(name, n_s, n_a):
     assert (mdp.n_states, mdp.n_actions) == (n_s, n_a)
     assert reward.shape == (n_s, n_a)
     q = P.policy_iteration(mdp, reward)
-    assert np.isfinite(q).all()
+    # against plain value iteration on the environment's own table (env.unwrapped.P), which
+    # shares no code with the conversion or the planner; a state entered with done=True ends
+    # the episode (nothing more is earned there or after)
+    table = gym.make(name).unwrapped.P
+    rows = [(s, a, *e[:4]) for s in table for a in table[s] for e in table[s][a]]
+    s, a, prob, s_next, r, done = (np.array(c) for c in zip(*rows, strict=True))
+    ended = np.isin(s, s_next[done.astype(bool)])
+    weight, cont = np.where(ended, 0.0, prob), 1.0 - done
+    q_ref = np.zeros((n_s, n_a))
+    for _ in range(400):  # 0.9**400 < 1e-18
+        target = weight * (r + 0.9 * cont * q_ref.max(axis=1)[s_next.astype(int)])
+        q_ref = np.bincount(s * n_a + a, target, minlength=n_s * n_a).reshape(n_s, n_a)
+    np.testing.assert_allclose(q, q_ref, atol=1e-6)
 
 
 def test_non_tabular_env_is_rejected():
