@@ -13,7 +13,13 @@ import numpy as np
 import pymc as pm
 import xarray as xr
 
-from pymc_birl.inference.sampling import pymc_compile_kwargs
+from pymc_birl.inference.sampling import (
+    FIT_METHOD_ATTR,
+    FIT_METHODS,
+    FitMethod,
+    RandomSeed,
+    fit,
+)
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.model.build import build_birl_model
@@ -22,17 +28,6 @@ __all__ = ["BIRL", "FIT_METHODS"]
 
 _log = logging.getLogger("pymc_birl")
 
-FIT_METHODS = (
-    "auto",
-    "nuts",
-    "nutpie",
-    "numpyro",
-    "blackjax",
-    "metropolis",
-    "policywalk",
-    "advi",
-    "map",
-)
 _MODEL_OPTIONS = tuple(
     name
     for name, p in inspect.signature(build_birl_model).parameters.items()
@@ -83,147 +78,56 @@ class BIRL:
     # ------------------------------------------------------------------ fitting
     def fit(
         self,
-        method: str = "auto",
+        method: FitMethod = "auto",
         *,
-        random_seed: Any = None,
+        random_seed: RandomSeed = None,
         progressbar: bool = True,
         **sampler_options: Any,
     ) -> az.InferenceData:
         """Approximate the posterior and return InferenceData with ``log_likelihood``.
 
+        Runs :func:`pymc_birl.inference.fit` on :attr:`model`, so
+        ``fit(build_birl_model(mdp, demos, **options), method=..., ...)`` gives the same
+        draws for the same seed; the estimator adds two things: PolicyWalk's box defaults
+        to ``r_max = 3 * prior_scale``, and the result always has an ``observed_data``
+        group (ADVI and MAP have none of their own).
+
         Parameters
         ----------
-        method : str, default "auto"
-            One of ``"auto"``, ``"nuts"``, ``"nutpie"``, ``"numpyro"``, ``"blackjax"``,
-            ``"metropolis"``, ``"policywalk"``, ``"advi"``, ``"map"``.
-            ``"auto"`` (default): the fastest NUTS installed, from
-            :func:`pymc_birl.inference.default_sampler` (nutpie if installed; PyMC's NUTS on
-            numba from :data:`pymc_birl.inference.PYMC_NUTS_MIN_STATES` states on; numpyro on
-            a GPU for large MDPs); the method chosen is stored in
-            ``idata.posterior.attrs["birl_fit_method"]`` and in ``fit_method``.
-            ``"nuts"``: PyMC's NUTS, compiled by numba when it is installed
-            (``compile_kwargs`` from :func:`pymc_birl.inference.pymc_compile_kwargs`: the
-            native Op, several times faster than the C backend);
-            ``"nutpie"``/``"numpyro"``/``"blackjax"``: the external NUTS samplers
-            (``pm.sample(nuts_sampler=...)``; nutpie gets its low-rank mass matrix,
-            ``low_rank_modified_mass_matrix=True``, up to
-            :data:`pymc_birl.inference.LOW_RANK_MAX_DIM` dimensions unless
-            ``nuts_sampler_kwargs`` says otherwise); ``"metropolis"``: PyMC's Metropolis,
-            compiled the same way; ``"policywalk"``: :class:`pymc_birl.PolicyWalk` (options
-            ``delta`` and ``r_max``; default ``r_max = 3 * prior_scale``,
-            ``delta = r_max / 10``; its logp compiled the same way);
-            ``"advi"``: mean-field ADVI (options ``n`` iterations, default 20000, and
-            ``draws``, default 1000), approximate; ``"map"``: ``pm.find_MAP``, a single
-            point stored as one draw.
-        random_seed : int, optional
+        method : {"auto", "nuts", "nutpie", "numpyro", "blackjax", "metropolis", \
+"policywalk", "advi", "map"}
+            See :func:`pymc_birl.inference.fit` for each method and its defaults.
+            ``"auto"`` (default) resolves to the NUTS of
+            :func:`pymc_birl.inference.default_sampler`; the method run is stored in
+            ``idata.posterior.attrs["birl_fit_method"]`` and in :attr:`fit_method`.
+        random_seed : int, sequence of int or numpy Generator, optional
         progressbar : bool
         **sampler_options
-            Passed on to ``pm.sample`` / ``pm.fit`` / ``pm.find_MAP``.
+            Options of :func:`pymc_birl.inference.fit`, passed on to ``pm.sample`` /
+            ``pm.fit`` / ``pm.find_MAP``.
+
+        Returns
+        -------
+        arviz.InferenceData
+            Also stored as :attr:`idata`.
         """
-        if method not in FIT_METHODS:
-            raise ValueError(f"unknown method {method!r}; valid methods are {list(FIT_METHODS)}")
-        if method == "auto":
-            from pymc_birl.inference.sampling import default_sampler
-
-            chosen = default_sampler(self.mdp.n_states)
-            method = "nuts" if chosen == "pymc" else chosen
         opts = dict(sampler_options)
-        with self.model:
-            if method in ("nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk"):
-                if method in ("nutpie", "numpyro", "blackjax"):
-                    opts["nuts_sampler"] = method
-                if method == "nuts":
-                    # PyMC's NUTS on the native numba Op (several times faster per gradient)
-                    opts["compile_kwargs"] = pymc_compile_kwargs(opts.get("compile_kwargs"))
-                if method in ("numpyro", "blackjax"):
-                    from pymc_birl.inference.sampling import default_chain_method
-
-                    chain_method = default_chain_method(method, opts.get("chains"))
-                    if chain_method is not None:
-                        nuts_kwargs = dict(opts.pop("nuts_sampler_kwargs", None) or {})
-                        nuts_kwargs.setdefault("chain_method", chain_method)
-                        opts["nuts_sampler_kwargs"] = nuts_kwargs
-                elif method == "metropolis" and "step" not in opts:
-                    # on the native numba Op (PyMC's Metropolis evaluates the logp twice per
-                    # reward coordinate and draw)
-                    opts["step"] = pm.Metropolis(
-                        compile_kwargs=pymc_compile_kwargs(opts.pop("compile_kwargs", None))
-                    )
-                elif method == "policywalk" and "step" not in opts:
-                    # built only when needed: it compiles the logp, and takes delta, r_max
-                    # and compile_kwargs out of the options
-                    opts["step"] = self._policywalk_step(opts)
-                idata_kwargs = {"log_likelihood": True, **opts.pop("idata_kwargs", {})}
-                if method == "nutpie":
-                    # PyMC ignores idata_kwargs for nutpie (with a warning); the log
-                    # likelihood is computed below instead
-                    idata_kwargs = None
-                    # the low-rank mass matrix: 3-4x the ESS/s of the diagonal one on 5x5
-                    # and 10x10 gridworlds (benchmarks/bench_backends.py posterior)
-                    from pymc_birl.inference.sampling import LOW_RANK_MAX_DIM
-
-                    nuts_kwargs = dict(opts.pop("nuts_sampler_kwargs", None) or {})
-                    n_dim = sum(int(np.size(v)) for v in self.model.initial_point().values())
-                    if n_dim <= LOW_RANK_MAX_DIM:
-                        nuts_kwargs.setdefault("low_rank_modified_mass_matrix", True)
-                    opts["nuts_sampler_kwargs"] = nuts_kwargs
-                # fresh solver state: the same seed gives the same draws (see
-                # pymc_birl.inference.sample)
-                from pymc_birl.ops.backends import clear_cache
-
-                clear_cache()
-                idata = pm.sample(
-                    random_seed=random_seed,
-                    progressbar=progressbar,
-                    idata_kwargs=idata_kwargs,
-                    **opts,
-                )
-            elif method == "advi":
-                n = int(opts.pop("n", 20_000))
-                draws = int(opts.pop("draws", 1000))
-                approx = pm.fit(
-                    n, method="advi", random_seed=random_seed, progressbar=progressbar, **opts
-                )
-                idata = approx.sample(draws, random_seed=random_seed)
-            else:
-                point = pm.find_MAP(progressbar=progressbar, **opts)
-                names = [v.name for v in self.model.free_RVs + self.model.deterministics]
-                # one chain with one draw: the downstream tools take it like any posterior
-                idata = az.from_dict(
-                    posterior={k: np.asarray(point[k])[None, None] for k in names if k in point},
-                    dims={k: list(self.model.named_vars_to_dims.get(k, ())) for k in names},
-                    coords=self._coords(),
-                )
-            if "log_likelihood" not in idata.groups():
-                pm.compute_log_likelihood(idata, var_names=["actions"], progressbar=False)
-            if "observed_data" not in idata.groups():
-                idata.add_groups(
-                    observed_data=xr.Dataset(
-                        {"actions": ("step", np.asarray(self.demonstrations.actions))},
-                        coords={"step": np.arange(self.demonstrations.n_steps)},
-                    )
-                )
-        idata.posterior.attrs["birl_fit_method"] = method
-        self.idata = idata
-        self.fit_method = method
-        return idata
-
-    def _coords(self) -> dict:
-        return {k: list(v) for k, v in self.model.coords.items() if v is not None}
-
-    def _policywalk_step(self, opts: dict):
-        from pymc_birl.inference import PolicyWalk
-
-        scale = float(self.model_options.get("prior_scale", 1.0))
-        r_max = float(opts.pop("r_max", 3.0 * scale))
-        delta = float(opts.pop("delta", r_max / 10))
-        # its logp on the native numba Op: measured 2.4-5x faster per step than on the C backend
-        return PolicyWalk(
-            [self.model["reward"]],
-            delta=delta,
-            r_max=r_max,
-            compile_kwargs=pymc_compile_kwargs(opts.pop("compile_kwargs", None)),
+        if method == "policywalk" and "step" not in opts:
+            # PolicyWalk's grid box in units of the prior: three prior standard deviations
+            opts.setdefault("r_max", 3.0 * float(self.model_options.get("prior_scale", 1.0)))
+        idata = fit(
+            self.model, method=method, random_seed=random_seed, progressbar=progressbar, **opts
         )
+        if "observed_data" not in idata.groups():
+            idata.add_groups(
+                observed_data=xr.Dataset(
+                    {"actions": ("step", np.asarray(self.demonstrations.actions))},
+                    coords={"step": np.arange(self.demonstrations.n_steps)},
+                )
+            )
+        self.idata = idata
+        self.fit_method = idata.posterior.attrs[FIT_METHOD_ATTR]
+        return idata
 
     def _require_fit(self) -> az.InferenceData:
         if self.idata is None:
@@ -308,7 +212,7 @@ class BIRL:
         birl = cls(mdp, demos, **options)
         del idata[_CONFIG_GROUP]
         birl.idata = idata
-        birl.fit_method = idata.posterior.attrs.get("birl_fit_method")
+        birl.fit_method = idata.posterior.attrs.get(FIT_METHOD_ATTR)
         return birl
 
 

@@ -121,10 +121,10 @@ def test_fit_with_external_nuts_samplers(problem, method):
 
 def test_auto_method_uses_the_default_sampler(problem, monkeypatch):
     """method="auto" asks pymc_birl.inference.default_sampler and records its choice."""
-    import pymc_birl.ops.backends as backends
+    import pymc_birl.inference.sampling as sampling
 
     mdp, demos = problem
-    monkeypatch.setattr(backends, "default_sampler", lambda n_states=None: "pymc")
+    monkeypatch.setattr(sampling, "default_sampler", lambda n_states=None: "pymc")
     birl = BIRL(mdp, demos, beta=4.0)
     idata = birl.fit(random_seed=1, progressbar=False, **FAST)
     assert birl.fit_method == "nuts" and idata.posterior.attrs["birl_fit_method"] == "nuts"

@@ -1,56 +1,77 @@
-"""Sampler choice and :func:`sample`: ``pm.sample`` with the fastest NUTS for a BIRL model.
+"""Fitting a BIRL model: :func:`fit` for every method, :func:`sample` for NUTS.
 
-Choosing a sampler
-------------------
-Every sampler runs :func:`pymc_birl.build_birl_model` models unchanged::
+:func:`fit` is the one inference path of the package: ``BIRL.fit`` calls it, so a model
+from :func:`pymc_birl.build_birl_model` fitted with :func:`fit` gives the same draws as
+``BIRL(...).fit`` for the same seed and options. It runs the method asked for with the
+defaults below, adds a ``log_likelihood`` group (for ``az.loo``) and records the method in
+``idata.posterior.attrs["birl_fit_method"]``. :func:`sample` is :func:`fit` restricted to
+NUTS, with ``pm.sample``'s ``nuts_sampler`` keyword.
 
-    pm.sample(nuts_sampler="nutpie")     # numba backend, chains as threads
-    pm.sample(nuts_sampler="numpyro")    # JAX backend (CPU or GPU)
-    pm.sample(nuts_sampler="blackjax")   # JAX backend
-    pm.sample(compile_kwargs={"mode": "NUMBA"})  # PyMC's NUTS on the native numba Op
-    pm.sample()                          # PyMC's NUTS, C backend, chains as processes
+Choosing a method
+-----------------
+Every sampler runs :func:`pymc_birl.build_birl_model` models unchanged, through
+:func:`fit` or directly::
 
-or :func:`sample`, which picks the fastest available one (:func:`default_sampler`) and
-compiles PyMC's own NUTS with numba (:func:`pymc_compile_kwargs`).
+    fit(model, method="nutpie")       # pm.sample(nuts_sampler="nutpie"): numba backend
+    fit(model, method="numpyro")      # JAX backend (CPU or GPU); also "blackjax"
+    fit(model, method="nuts")         # PyMC's NUTS, compile_kwargs={"mode": "NUMBA"}
+    fit(model, method="metropolis")   # PyMC's Metropolis on the numba backend
+    fit(model, method="policywalk")   # pymc_birl.inference.PolicyWalk
+    fit(model, method="advi")         # mean-field ADVI (approximate)
+    fit(model, method="map")          # pm.find_MAP, one draw
+    fit(model)                        # "auto": default_sampler() picks the NUTS
 
-Trade-offs (2-core CPU; ``benchmarks/bench_backends.py`` measures them):
+Trade-offs
+----------
+Why each method is the default where it is; ``benchmarks/bench_backends.py`` measures the
+effective samples per second of each on gridworlds of growing size, and
+``docs/benchmarks.md`` reports the numbers.
 
 - **nutpie** (numba): the least overhead per gradient. The solver keeps warm starts and
   sparse factorisations per chain thread, so a leapfrog step usually costs one or two exact
-  policy evaluations done natively. Compiling a model takes seconds the first time and much
-  less afterwards (kernels are cached on disk). Its low-rank mass-matrix adaptation
-  (``low_rank_modified_mass_matrix=True``) helps the strongly correlated reward posteriors
-  of small MDPs (up to :data:`LOW_RANK_MAX_DIM` reward dimensions); :func:`sample` turns it
-  on there. The default below :data:`PYMC_NUTS_MIN_STATES` states.
-- **PyMC NUTS**: with ``compile_kwargs={"mode": "NUMBA"}`` it runs the native Op too
-  (measured on a 5x5 gridworld: 8.5 times the ESS per second of the C backend, for about
-  12 s more compilation; :func:`sample` and ``BIRL.fit`` ask for it whenever numba is
-  installed, which pytensor requires). On the default C backend the solver runs in
-  Python/scipy, several times slower per gradient. The default from
-  :data:`PYMC_NUTS_MIN_STATES` states on, where it gave 1.3-1.4 times nutpie's ESS per
-  second (chains as processes; fewer gradients per draw than nutpie's adaptation took).
+  policy evaluations done natively. Compiling a model is slow only the first time (kernels
+  are cached on disk). Its low-rank mass-matrix adaptation
+  (``low_rank_modified_mass_matrix=True``) suits the strongly correlated reward posteriors
+  of small MDPs, but its cost grows with the dimension, so :func:`fit` asks for it up to
+  :data:`LOW_RANK_MAX_DIM` free dimensions. The default below :data:`PYMC_NUTS_MIN_STATES`
+  states.
+- **PyMC NUTS**: compiled with ``compile_kwargs={"mode": "NUMBA"}``
+  (:func:`pymc_compile_kwargs`) it runs the native Op too; on the default C backend the
+  solver runs in Python and scipy, several times slower per gradient. The default from
+  :data:`PYMC_NUTS_MIN_STATES` states on: there its adaptation needs fewer gradients per
+  draw than nutpie's, and its chains run as processes.
 - **numpyro / blackjax** (JAX): the route to GPUs and to many vectorised chains
-  (``chain_method="vectorized"``). Pure JAX has no warm start across calls (every
-  gradient solves from scratch) and no sparse direct solver: up to a few hundred states
-  (a few thousand on a GPU) it uses dense LU; above, GMRES on sparse mat-vecs. On one CPU
-  it is slower than nutpie; its compile time is larger too.
-- **Metropolis** (``pm.sample(step=pm.Metropolis())``): no gradients, so it runs anywhere,
-  but its ESS per second is far lower on more than a handful of reward dimensions.
+  (``chain_method="vectorized"``, :func:`default_chain_method`). Pure JAX has no warm start
+  across calls (every gradient solves from scratch) and no sparse direct solver: small MDPs
+  use dense LU, large ones GMRES on sparse mat-vecs. On a CPU that makes them slower than
+  nutpie, and they take longer to compile.
+- **Metropolis** and **PolicyWalk**: no gradients, so they run on any model, but their
+  effective samples per second fall quickly with the number of reward dimensions.
+- **ADVI** and **MAP**: fast approximations (a mean-field Gaussian, a single point) for
+  checks and starting points, not posteriors to report.
 """
 
 from __future__ import annotations
 
 import logging
 import sys
+from collections.abc import Sequence
 from importlib.util import find_spec
-from typing import Any
+from typing import Any, Literal
+
+import arviz as az
+import numpy as np
+import pymc as pm
 
 from pymc_birl.ops.backends import clear_cache
 
 __all__ = [
+    "fit",
+    "sample",
+    "FIT_METHODS",
+    "FIT_METHOD_ATTR",
     "available_samplers",
     "default_sampler",
-    "sample",
     "default_chain_method",
     "pymc_compile_kwargs",
     "LOW_RANK_MAX_DIM",
@@ -58,6 +79,28 @@ __all__ = [
 ]
 
 _log = logging.getLogger("pymc_birl")
+
+#: The methods :func:`fit` accepts.
+FIT_METHODS = (
+    "auto",
+    "nuts",
+    "nutpie",
+    "numpyro",
+    "blackjax",
+    "metropolis",
+    "policywalk",
+    "advi",
+    "map",
+)
+#: The posterior attribute in which :func:`fit` records the method it ran.
+FIT_METHOD_ATTR = "birl_fit_method"
+_EXTERNAL_NUTS = ("nutpie", "numpyro", "blackjax")
+_MCMC_METHODS = ("nuts", *_EXTERNAL_NUTS, "metropolis", "policywalk")
+
+FitMethod = Literal[
+    "auto", "nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk", "advi", "map"
+]
+RandomSeed = int | Sequence[int] | np.random.Generator | None
 
 
 def available_samplers() -> list[str]:
@@ -86,26 +129,33 @@ def _jax_on_gpu() -> bool:
 
 
 # From this many states on, default_sampler() prefers PyMC's NUTS compiled by numba (chains
-# as processes) to nutpie. Measured on 2 cores (benchmarks/bench_backends.py posterior, soft
-# gridworlds, 2 chains of 500 + 1000 draws): 100 states, nutpie with its low-rank mass
-# matrix 31.1 ESS/s (before nutpie's threads ran in parallel) against PyMC's 20.5 (medians
-# of 3); 225 states, PyMC's 14.7 against nutpie's 10.3 (low-rank) and 8.4 (diagonal); 400
-# states, PyMC's 7.8 (median of 3) against nutpie's 6.2 (diagonal) and 2.9 (low-rank).
-# nutpie took more gradients per draw.
+# as processes) to nutpie: on larger gridworlds nutpie's adaptation took more gradients per
+# draw, and PyMC's gave more effective samples per second (benchmarks/bench_backends.py
+# posterior; docs/benchmarks.md).
 PYMC_NUTS_MIN_STATES = 200
 
 
 def default_sampler(n_states: int | None = None) -> str:
-    """The sampler :func:`sample` uses for an MDP of ``n_states`` states.
+    """The NUTS sampler :func:`fit` uses with ``method="auto"`` for ``n_states`` states.
 
     nutpie if installed (else numpyro, else PyMC's NUTS); from
     :data:`PYMC_NUTS_MIN_STATES` states on, PyMC's NUTS when numba is installed (it then
     runs the native Op, and was faster per effective sample there); with JAX already running
     on a GPU and a large MDP (``n_states >= 2000``), numpyro (vectorised chains on the GPU).
 
+    Parameters
+    ----------
+    n_states : int, optional
+        States of the MDP; without it, the first of :func:`available_samplers`.
+
+    Returns
+    -------
+    str
+        ``"nutpie"``, ``"numpyro"``, ``"blackjax"`` or ``"pymc"``.
+
     Examples
     --------
-    >>> from pymc_birl.ops.backends import available_samplers, default_sampler
+    >>> from pymc_birl.inference import available_samplers, default_sampler
     >>> default_sampler(25) == available_samplers()[0]
     True
     """
@@ -117,13 +167,134 @@ def default_sampler(n_states: int | None = None) -> str:
     return avail[0]
 
 
-# Up to this many free dimensions sample() asks nutpie for its low-rank mass matrix (on 225
-# dimensions it gave 10.3 ESS/s against the diagonal one's 8.4, on 400 2.9 against 6.2).
+# Up to this many free dimensions fit() asks nutpie for its low-rank mass matrix: it helps on
+# the correlated posteriors of small MDPs, but on larger ones the diagonal mass matrix gave
+# more effective samples per second (benchmarks/bench_backends.py posterior).
 LOW_RANK_MAX_DIM = 300
 
 
-def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
-    """``pm.sample`` with the fastest available NUTS implementation for a BIRL model.
+def fit(
+    model: pm.Model | None = None,
+    *,
+    method: FitMethod = "auto",
+    random_seed: RandomSeed = None,
+    progressbar: bool = True,
+    **options: Any,
+) -> az.InferenceData:
+    """Approximate the posterior of a BIRL model; InferenceData with ``log_likelihood``.
+
+    Parameters
+    ----------
+    model : pymc.Model, optional
+        Usually from :func:`pymc_birl.build_birl_model`; defaults to the model on the
+        context stack.
+    method : {"auto", "nuts", "nutpie", "numpyro", "blackjax", "metropolis", "policywalk", \
+"advi", "map"}
+        ``"auto"`` (default): the NUTS of :func:`default_sampler` for the model's number of
+        states. ``"nuts"``: PyMC's NUTS with ``compile_kwargs`` from
+        :func:`pymc_compile_kwargs` (the native numba Op). ``"nutpie"``, ``"numpyro"``,
+        ``"blackjax"``: ``pm.sample(nuts_sampler=method)``; nutpie gets
+        ``low_rank_modified_mass_matrix=True`` up to :data:`LOW_RANK_MAX_DIM` free
+        dimensions, numpyro and blackjax the ``chain_method`` of
+        :func:`default_chain_method`, unless ``nuts_sampler_kwargs`` says otherwise.
+        ``"metropolis"``: ``pm.Metropolis`` compiled with :func:`pymc_compile_kwargs`.
+        ``"policywalk"``: :class:`pymc_birl.inference.PolicyWalk` on the reward, options
+        ``r_max`` (default 3.0, three prior standard deviations of the default
+        ``prior_scale``; ``BIRL.fit`` passes ``3 * prior_scale``) and ``delta`` (default
+        ``r_max / 10``), its logp compiled likewise. Both build their step only when no
+        ``step`` is given. ``"advi"``: mean-field ADVI, options ``n`` (iterations, default
+        20000) and ``draws`` (default 1000). ``"map"``: ``pm.find_MAP``, stored as one
+        chain of one draw.
+    random_seed : int, sequence of int or numpy Generator, optional
+        The same seed gives the same draws (the solver's caches are cleared first).
+        ``"map"`` is deterministic and ignores it.
+    progressbar : bool
+    **options
+        Passed on to ``pm.sample`` (MCMC methods), ``pm.fit`` (``"advi"``) or
+        ``pm.find_MAP`` (``"map"``). ``idata_kwargs`` defaults to
+        ``{"log_likelihood": True}``. Choose the NUTS implementation with ``method``, not
+        ``nuts_sampler``.
+
+    Returns
+    -------
+    arviz.InferenceData
+        ``posterior`` (with ``attrs["birl_fit_method"]``, the method run: ``"auto"``
+        resolved), ``log_likelihood`` of the observed variables, and whatever the method
+        adds (``sample_stats``, ``observed_data``, ...).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import build_birl_model, envs, simulate_demonstrations
+    >>> from pymc_birl.inference import fit
+    >>> mdp = envs.gridworld(3, 3)
+    >>> reward = np.zeros(9); reward[8] = 1.0
+    >>> demos = simulate_demonstrations(mdp, reward, beta=5.0, n_trajectories=5, horizon=5,
+    ...                                 rng=0)
+    >>> idata = fit(build_birl_model(mdp, demos, beta=5.0), method="map", progressbar=False)
+    >>> idata.posterior.attrs["birl_fit_method"], sorted(idata.groups())
+    ('map', ['log_likelihood', 'posterior'])
+    """
+    if method not in FIT_METHODS:
+        raise ValueError(f"unknown method {method!r}; valid methods are {list(FIT_METHODS)}")
+    if "nuts_sampler" in options:
+        raise TypeError(
+            "fit() chooses the NUTS implementation with method= "
+            f"(one of {['nuts', *_EXTERNAL_NUTS]}), not nuts_sampler="
+        )
+    model = pm.modelcontext(model)
+    if method == "auto":
+        chosen = default_sampler(_n_states_of(model))
+        method = "nuts" if chosen == "pymc" else chosen
+    _log.info("pymc_birl.inference.fit: method=%r", method)
+    opts = dict(options)
+    log_likelihood = True
+    with model:
+        if method in _MCMC_METHODS:
+            idata_kwargs = dict(opts.pop("idata_kwargs", None) or {})
+            log_likelihood = bool(idata_kwargs.setdefault("log_likelihood", True))
+            _mcmc_defaults(model, method, opts)
+            if method == "nutpie":
+                # PyMC ignores idata_kwargs for nutpie (with a warning): the log likelihood
+                # is computed below instead
+                idata_kwargs.pop("log_likelihood")
+            # Fresh solver state, so that a seed gives the same draws: a warm start changes
+            # a solution in its last bits, which a NUTS trajectory amplifies, and nutpie's
+            # new threads can reuse an earlier thread's id and with it its warm starts.
+            clear_cache()
+            idata = pm.sample(
+                random_seed=random_seed,
+                progressbar=progressbar,
+                idata_kwargs=idata_kwargs or None,
+                **opts,
+            )
+        elif method == "advi":
+            n = int(opts.pop("n", 20_000))
+            draws = int(opts.pop("draws", 1000))
+            clear_cache()
+            approx = pm.fit(
+                n, method="advi", random_seed=random_seed, progressbar=progressbar, **opts
+            )
+            idata = approx.sample(draws, random_seed=random_seed)
+        else:
+            clear_cache()
+            idata = _map_idata(model, pm.find_MAP(progressbar=progressbar, **opts))
+        if log_likelihood and "log_likelihood" not in idata.groups() and model.observed_RVs:
+            pm.compute_log_likelihood(idata, progressbar=False)
+    idata.posterior.attrs[FIT_METHOD_ATTR] = method
+    return idata
+
+
+def sample(
+    model: pm.Model | None = None,
+    *,
+    nuts_sampler: Literal["nutpie", "numpyro", "blackjax", "pymc"] | None = None,
+    **kwargs: Any,
+) -> az.InferenceData:
+    """``pm.sample`` with the fastest NUTS for a BIRL model: :func:`fit` restricted to NUTS.
+
+    A drop-in for ``pm.sample(nuts_sampler=...)`` with :func:`fit`'s defaults: the same as
+    ``fit(model, method=nuts_sampler or "auto", **kwargs)`` (``"pymc"`` is ``"nuts"``).
 
     Parameters
     ----------
@@ -132,53 +303,86 @@ def sample(model=None, *, nuts_sampler: str | None = None, **kwargs: Any):
     nuts_sampler : {"nutpie", "numpyro", "blackjax", "pymc"}, optional
         Defaults to :func:`default_sampler`.
     **kwargs
-        Passed to :func:`pymc.sample`. For nutpie, ``nuts_sampler_kwargs`` gets
-        ``low_rank_modified_mass_matrix=True`` on models of at most
-        :data:`LOW_RANK_MAX_DIM` dimensions unless given; for numpyro and blackjax,
-        ``chain_method`` from :func:`default_chain_method` unless given; for PyMC's NUTS,
-        ``compile_kwargs`` from :func:`pymc_compile_kwargs`.
+        Passed to :func:`fit` (``random_seed``, ``progressbar``) and on to ``pm.sample``.
 
     Returns
     -------
     arviz.InferenceData
     """
-    import numpy as np
-    import pymc as pm
-
-    model = pm.modelcontext(model)
-    n_dim = sum(int(np.size(v)) for v in model.initial_point().values())
-    n_states = _n_states_of(model)
-    sampler = nuts_sampler or default_sampler(n_states)
-    sampler_kwargs = dict(kwargs.pop("nuts_sampler_kwargs", None) or {})
-    if sampler == "nutpie" and n_dim <= LOW_RANK_MAX_DIM:
-        sampler_kwargs.setdefault("low_rank_modified_mass_matrix", True)
-    if sampler == "pymc":
-        kwargs["compile_kwargs"] = pymc_compile_kwargs(kwargs.get("compile_kwargs"))
-    chain_method = default_chain_method(sampler, kwargs.get("chains"))
-    if chain_method is not None:
-        sampler_kwargs.setdefault("chain_method", chain_method)
-    if sampler_kwargs:
-        kwargs["nuts_sampler_kwargs"] = sampler_kwargs
-    _log.info("pymc_birl.inference.sample: nuts_sampler=%r", sampler)
-    # Fresh solver state, so that a seed gives the same draws: a warm start changes a
-    # solution in its last bits, which a NUTS trajectory amplifies, and nutpie's new threads
-    # can reuse an earlier thread's id and with it that thread's warm starts.
-    clear_cache()
-    with model:
-        return pm.sample(nuts_sampler=sampler, **kwargs)
+    if nuts_sampler is None:
+        method = "auto"
+    elif nuts_sampler in ("pymc", *_EXTERNAL_NUTS):
+        method = "nuts" if nuts_sampler == "pymc" else nuts_sampler
+    else:
+        raise ValueError(
+            f"unknown nuts_sampler {nuts_sampler!r}; valid ones are {['pymc', *_EXTERNAL_NUTS]}"
+        )
+    return fit(model, method=method, **kwargs)
 
 
-def pymc_compile_kwargs(compile_kwargs: dict | None = None) -> dict:
+def _mcmc_defaults(model: pm.Model, method: str, opts: dict[str, Any]) -> None:
+    """Fill in ``opts`` (for ``pm.sample``) with the defaults of an MCMC ``method``."""
+    if method in _EXTERNAL_NUTS:
+        opts["nuts_sampler"] = method
+        nuts_kwargs = dict(opts.pop("nuts_sampler_kwargs", None) or {})
+        if method == "nutpie":
+            n_dim = sum(int(np.size(v)) for v in model.initial_point().values())
+            if n_dim <= LOW_RANK_MAX_DIM:
+                nuts_kwargs.setdefault("low_rank_modified_mass_matrix", True)
+        chain_method = default_chain_method(method, opts.get("chains"))
+        if chain_method is not None:
+            nuts_kwargs.setdefault("chain_method", chain_method)
+        if nuts_kwargs:
+            opts["nuts_sampler_kwargs"] = nuts_kwargs
+    elif method == "nuts":
+        # PyMC's NUTS on the native numba Op: several times faster per gradient
+        opts["compile_kwargs"] = pymc_compile_kwargs(opts.get("compile_kwargs"))
+    elif "step" not in opts:
+        # The step is built only when none is given: building one compiles the logp. PyMC's
+        # Metropolis evaluates the logp twice per reward coordinate and draw, PolicyWalk once
+        # per step; both on the native numba Op.
+        compile_kwargs = pymc_compile_kwargs(opts.pop("compile_kwargs", None))
+        if method == "metropolis":
+            opts["step"] = pm.Metropolis(compile_kwargs=compile_kwargs)
+        else:
+            from pymc_birl.inference.policywalk import PolicyWalk
+
+            r_max = float(opts.pop("r_max", 3.0))
+            delta = float(opts.pop("delta", r_max / 10))
+            opts["step"] = PolicyWalk(delta=delta, r_max=r_max, compile_kwargs=compile_kwargs)
+
+
+def _map_idata(model: pm.Model, point: dict[str, np.ndarray]) -> az.InferenceData:
+    """A MAP point as one chain with one draw, so downstream tools take it like a posterior."""
+    names = [v.name for v in model.free_RVs + model.deterministics]
+    coords = {k: list(v) for k, v in model.coords.items() if v is not None}
+    return az.from_dict(
+        posterior={k: np.asarray(point[k])[None, None] for k in names if k in point},
+        dims={k: list(model.named_vars_to_dims.get(k, ())) for k in names},
+        coords=coords,
+    )
+
+
+def pymc_compile_kwargs(compile_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """``compile_kwargs`` for PyMC's own samplers (NUTS, Metropolis): ``mode="NUMBA"``.
 
     On the numba backend the Op's solver runs natively, with warm starts; on the C backend
-    it runs in Python (measured on a 5x5 gridworld: 8.5 times the ESS per second for PyMC's
-    NUTS, 9 times faster Metropolis draws; the graph then takes some 10 s more to compile).
-    A ``mode`` already given is kept; without numba, the given kwargs come back unchanged.
+    it runs in Python, several times slower per evaluation, which outweighs the extra
+    seconds numba takes to compile the graph (``benchmarks/bench_backends.py``). A ``mode``
+    already given is kept; without numba, the given kwargs come back unchanged.
+
+    Parameters
+    ----------
+    compile_kwargs : dict, optional
+        The caller's ``compile_kwargs``; not modified.
+
+    Returns
+    -------
+    dict
 
     Examples
     --------
-    >>> from pymc_birl.ops.backends import pymc_compile_kwargs
+    >>> from pymc_birl.inference import pymc_compile_kwargs
     >>> pymc_compile_kwargs()
     {'mode': 'NUMBA'}
     >>> pymc_compile_kwargs({"mode": "FAST_RUN"})
@@ -199,6 +403,17 @@ def default_chain_method(sampler: str, chains: int | None = None) -> str | None:
     to running the chains one after another. PyMC provides enough (virtual) CPU devices
     only when ``pymc.sampling.jax`` is imported before JAX starts, which is often not the
     case once a JAX function has been compiled.
+
+    Parameters
+    ----------
+    sampler : str
+        ``"numpyro"``, ``"blackjax"``, or another sampler (which gets ``None``).
+    chains : int, optional
+        The number of chains (PyMC's default of 2 when not given).
+
+    Returns
+    -------
+    str or None
     """
     if sampler not in ("numpyro", "blackjax") or find_spec("jax") is None:
         return None
@@ -211,7 +426,7 @@ def default_chain_method(sampler: str, chains: int | None = None) -> str | None:
     return "vectorized" if jax.local_device_count() < n_chains else None
 
 
-def _n_states_of(model) -> int | None:
+def _n_states_of(model: pm.Model) -> int | None:
     if "state" in model.coords and model.coords["state"] is not None:
         return len(model.coords["state"])
     return None

@@ -1,0 +1,219 @@
+"""pymc_birl.inference.fit: the one inference path, its per-method defaults, and BIRL.fit."""
+
+import numpy as np
+import pymc as pm
+import pytest
+
+import pymc_birl.inference.policywalk as policywalk_module
+import pymc_birl.inference.sampling as sampling
+from pymc_birl import BIRL, Demonstrations, build_birl_model, envs
+from pymc_birl.inference import FIT_METHODS, fit, sample
+
+MDP = envs.chain(3)
+DEMOS = Demonstrations([0, 1, 2, 1, 0], [1, 1, 1, 1, 1])
+CHEAP = {"draws": 30, "tune": 30, "chains": 1, "compute_convergence_checks": False}
+
+
+def _model(**options):
+    return build_birl_model(MDP, DEMOS, beta=2.0, **options)
+
+
+# ---------------------------------------------------------------------- the same draws
+@pytest.mark.parametrize("method", ["nuts", "metropolis", "map"])
+def test_fit_and_birl_fit_give_the_same_draws(method):
+    """fit() on build_birl_model(...) and BIRL(...).fit are one path: same seed, same draws."""
+    cheap = {} if method == "map" else CHEAP
+    direct = fit(_model(), method=method, random_seed=3, progressbar=False, **cheap)
+    birl = BIRL(MDP, DEMOS, beta=2.0)
+    via_birl = birl.fit(method=method, random_seed=3, progressbar=False, **cheap)
+    np.testing.assert_array_equal(
+        direct.posterior["reward"].values, via_birl.posterior["reward"].values
+    )
+    np.testing.assert_array_equal(
+        direct.log_likelihood["actions"].values, via_birl.log_likelihood["actions"].values
+    )
+    assert direct.posterior.attrs["birl_fit_method"] == method == birl.fit_method
+    # the estimator's own addition: an observed_data group whatever the method
+    assert "observed_data" in via_birl.groups()
+
+
+def test_map_is_one_draw_with_log_likelihood():
+    idata = fit(_model(deterministics=("policy",)), method="map", progressbar=False)
+    assert idata.posterior["reward"].shape == (1, 1, MDP.n_states)
+    assert idata.posterior["policy"].dims == ("chain", "draw", "state", "action")
+    assert idata.log_likelihood["actions"].shape == (1, 1, DEMOS.n_steps)
+
+
+# ---------------------------------------------------------------------- defaults, mocked
+class _Stop(Exception):
+    pass
+
+
+@pytest.fixture
+def spy(monkeypatch):
+    """Replaces pm.sample, pm.fit and pm.find_MAP: records the call, then stops (``_Stop``).
+
+    Also counts clear_cache() calls, so a test can check that the solver state is reset
+    before every method.
+    """
+    seen = {"clear_cache": 0}
+
+    def recorder(name):
+        def record(*args, **kwargs):
+            seen[name] = (args, kwargs)
+            raise _Stop
+
+        return record
+
+    for name in ("sample", "fit", "find_MAP"):
+        monkeypatch.setattr(pm, name, recorder(name))
+
+    def count():
+        seen["clear_cache"] += 1
+
+    monkeypatch.setattr(sampling, "clear_cache", count)
+    return seen
+
+
+def _kwargs_of(spy, name, model, **call):
+    before = spy["clear_cache"]
+    with pytest.raises(_Stop):
+        fit(model, **call)
+    assert spy["clear_cache"] == before + 1
+    return spy[name][1]
+
+
+def test_nuts_defaults(spy):
+    kw = _kwargs_of(spy, "sample", _model(), method="nuts", random_seed=5, progressbar=False)
+    assert kw["compile_kwargs"] == {"mode": "NUMBA"}
+    assert kw["idata_kwargs"] == {"log_likelihood": True}
+    assert kw["random_seed"] == 5 and kw["progressbar"] is False
+    assert "nuts_sampler" not in kw
+    kw = _kwargs_of(
+        spy,
+        "sample",
+        _model(),
+        method="nuts",
+        compile_kwargs={"mode": "FAST_RUN"},
+        idata_kwargs={"log_likelihood": False},
+    )
+    assert kw["compile_kwargs"] == {"mode": "FAST_RUN"}
+    assert kw["idata_kwargs"] == {"log_likelihood": False}
+
+
+def test_nutpie_defaults(spy):
+    kw = _kwargs_of(spy, "sample", _model(), method="nutpie")
+    assert kw["nuts_sampler"] == "nutpie"
+    assert kw["nuts_sampler_kwargs"] == {"low_rank_modified_mass_matrix": True}
+    # PyMC ignores idata_kwargs for nutpie; fit() computes the log likelihood afterwards
+    assert kw["idata_kwargs"] is None
+    assert "compile_kwargs" not in kw
+    kw = _kwargs_of(
+        spy,
+        "sample",
+        _model(),
+        method="nutpie",
+        nuts_sampler_kwargs={"low_rank_modified_mass_matrix": False},
+    )
+    assert kw["nuts_sampler_kwargs"] == {"low_rank_modified_mass_matrix": False}
+
+
+def test_nutpie_low_rank_only_up_to_low_rank_max_dim(spy, monkeypatch):
+    monkeypatch.setattr(sampling, "LOW_RANK_MAX_DIM", MDP.n_states - 1)
+    kw = _kwargs_of(spy, "sample", _model(), method="nutpie")
+    assert "nuts_sampler_kwargs" not in kw
+
+
+@pytest.mark.parametrize("method", ["numpyro", "blackjax"])
+def test_jax_samplers_get_the_default_chain_method(spy, monkeypatch, method):
+    asked = []
+
+    def chain_method(sampler, chains=None):
+        asked.append((sampler, chains))
+        return "vectorized"
+
+    monkeypatch.setattr(sampling, "default_chain_method", chain_method)
+    kw = _kwargs_of(spy, "sample", _model(), method=method, chains=3)
+    assert asked == [(method, 3)]
+    assert kw["nuts_sampler"] == method
+    assert kw["nuts_sampler_kwargs"] == {"chain_method": "vectorized"}
+    assert kw["idata_kwargs"] == {"log_likelihood": True}
+    kw = _kwargs_of(
+        spy, "sample", _model(), method=method, nuts_sampler_kwargs={"chain_method": "parallel"}
+    )
+    assert kw["nuts_sampler_kwargs"] == {"chain_method": "parallel"}
+
+
+def test_metropolis_defaults(spy, monkeypatch):
+    steps = []
+    monkeypatch.setattr(pm, "Metropolis", lambda **kwargs: steps.append(kwargs) or "step")
+    kw = _kwargs_of(spy, "sample", _model(), method="metropolis")
+    assert steps == [{"compile_kwargs": {"mode": "NUMBA"}}]
+    assert kw["step"] == "step" and "compile_kwargs" not in kw
+    mine = object()
+    kw = _kwargs_of(
+        spy, "sample", _model(), method="metropolis", step=mine, compile_kwargs={"mode": "C"}
+    )
+    assert len(steps) == 1  # a given step is used as is, and none is built
+    assert kw["step"] is mine and kw["compile_kwargs"] == {"mode": "C"}
+
+
+def test_policywalk_defaults_and_birl_r_max(spy, monkeypatch):
+    built = []
+    monkeypatch.setattr(
+        policywalk_module, "PolicyWalk", lambda **kwargs: built.append(kwargs) or "walk"
+    )
+    kw = _kwargs_of(spy, "sample", _model(), method="policywalk")
+    assert built[-1] == {"delta": 0.3, "r_max": 3.0, "compile_kwargs": {"mode": "NUMBA"}}
+    assert kw["step"] == "walk" and "r_max" not in kw and "delta" not in kw
+    _kwargs_of(spy, "sample", _model(), method="policywalk", r_max=1.0, delta=0.5)
+    assert built[-1]["r_max"] == 1.0 and built[-1]["delta"] == 0.5
+    # BIRL's only policywalk default: the box in units of its prior_scale
+    birl = BIRL(MDP, DEMOS, beta=2.0, prior_scale=0.5)
+    with pytest.raises(_Stop):
+        birl.fit(method="policywalk")
+    assert built[-1]["r_max"] == 1.5 and built[-1]["delta"] == pytest.approx(0.15)
+    mine = object()
+    with pytest.raises(_Stop):
+        birl.fit(method="policywalk", step=mine)
+    assert spy["sample"][1]["step"] is mine and "r_max" not in spy["sample"][1]
+
+
+def test_advi_and_map_defaults(spy):
+    kw = _kwargs_of(spy, "fit", _model(), method="advi", random_seed=2)
+    assert spy["fit"][0] == (20_000,) and kw["method"] == "advi" and kw["random_seed"] == 2
+    _kwargs_of(spy, "fit", _model(), method="advi", n=100, draws=10)
+    assert spy["fit"][0] == (100,) and "draws" not in spy["fit"][1]
+    kw = _kwargs_of(spy, "find_MAP", _model(), method="map", progressbar=False, maxeval=7)
+    assert kw == {"progressbar": False, "maxeval": 7}
+
+
+@pytest.mark.parametrize(("chosen", "method"), [("pymc", "nuts"), ("nutpie", "nutpie")])
+def test_auto_resolves_through_default_sampler(spy, monkeypatch, chosen, method):
+    asked = []
+    monkeypatch.setattr(
+        sampling, "default_sampler", lambda n_states=None: asked.append(n_states) or chosen
+    )
+    kw = _kwargs_of(spy, "sample", _model(), method="auto")
+    assert asked == [MDP.n_states]
+    assert kw.get("nuts_sampler") == (None if method == "nuts" else method)
+    assert ("compile_kwargs" in kw) == (method == "nuts")
+
+
+def test_sample_is_fit_restricted_to_nuts(spy):
+    with pytest.raises(_Stop):
+        sample(_model(), nuts_sampler="pymc", random_seed=1)
+    assert spy["sample"][1]["compile_kwargs"] == {"mode": "NUMBA"}
+    with pytest.raises(_Stop):
+        sample(_model(), nuts_sampler="blackjax")
+    assert spy["sample"][1]["nuts_sampler"] == "blackjax"
+    with pytest.raises(ValueError, match="unknown nuts_sampler 'hmc'"):
+        sample(_model(), nuts_sampler="hmc")
+
+
+def test_bad_methods_and_options():
+    with pytest.raises(ValueError, match="unknown method 'hmc'; valid methods"):
+        fit(_model(), method="hmc")
+    with pytest.raises(TypeError, match="method="):
+        fit(_model(), nuts_sampler="nutpie")
+    assert FIT_METHODS[0] == "auto" and "policywalk" in FIT_METHODS
