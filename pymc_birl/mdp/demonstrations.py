@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.mdp.planning import (
+    Bellman,
     boltzmann_policy,
     policy_iteration,
     reward_matrix,
@@ -18,7 +20,17 @@ from pymc_birl.mdp.tabular import TabularMDP
 __all__ = ["Demonstrations", "simulate_demonstrations"]
 
 
-def _int_array(values: Any, name: str) -> np.ndarray:
+class _ImitationTrajectory(Protocol):
+    """What :meth:`Demonstrations.from_imitation` reads: the ``imitation`` library's fields."""
+
+    @property
+    def obs(self) -> ArrayLike: ...
+
+    @property
+    def acts(self) -> ArrayLike: ...
+
+
+def _int_array(values: ArrayLike, name: str) -> np.ndarray:
     arr = np.asarray(values)
     if arr.ndim != 1:
         raise ValueError(f"{name} must be a flat (1-D) array, got shape {arr.shape}")
@@ -53,42 +65,65 @@ class Demonstrations:
 
     __slots__ = ("_states", "_actions", "_trajectory")
 
-    def __init__(self, states: Any, actions: Any, trajectory: Any = None) -> None:
-        states = _int_array(states, "states")
-        actions = _int_array(actions, "actions")
-        if states.shape != actions.shape:
+    def __init__(
+        self, states: ArrayLike, actions: ArrayLike, trajectory: ArrayLike | None = None
+    ) -> None:
+        s = _int_array(states, "states")
+        a = _int_array(actions, "actions")
+        if s.shape != a.shape:
             raise ValueError(
-                f"states and actions must have the same length, got {states.size} and "
-                f"{actions.size}"
+                f"states and actions must have the same length, got {s.size} and {a.size}"
             )
         if trajectory is None:
-            trajectory = np.zeros(states.size, dtype=np.int64)
+            traj = np.zeros(s.size, dtype=np.int64)
         else:
-            trajectory = _int_array(trajectory, "trajectory")
-            if trajectory.shape != states.shape:
+            traj = _int_array(trajectory, "trajectory")
+            if traj.shape != s.shape:
                 raise ValueError(
-                    f"trajectory must have one id per step ({states.size}), got {trajectory.size}"
+                    f"trajectory must have one id per step ({s.size}), got {traj.size}"
                 )
-        for name, arr in (("states", states), ("actions", actions)):
+        for name, arr in (("states", s), ("actions", a)):
             if arr.size and arr.min() < 0:
                 raise ValueError(f"{name} must be non-negative, found {int(arr.min())}")
-        for arr in (states, actions, trajectory):
+        for arr in (s, a, traj):
             arr.setflags(write=False)
-        self._states, self._actions, self._trajectory = states, actions, trajectory
+        self._states, self._actions, self._trajectory = s, a, traj
 
     # ------------------------------------------------------------------ constructors
     @classmethod
     def from_pairs(cls, pairs: Iterable[Sequence[int]]) -> Demonstrations:
-        """From an iterable of ``(state, action)`` pairs (one trajectory)."""
-        pairs = list(pairs)
-        arr = np.asarray(pairs, dtype=np.int64).reshape(len(pairs), -1)
+        """From an iterable of ``(state, action)`` pairs (one trajectory).
+
+        Parameters
+        ----------
+        pairs : iterable of (int, int)
+            The ``(state, action)`` of each step, in order.
+
+        Returns
+        -------
+        Demonstrations
+            One trajectory.
+        """
+        pair_list = list(pairs)
+        arr = np.asarray(pair_list, dtype=np.int64).reshape(len(pair_list), -1)
         if arr.size and arr.shape[1] != 2:
             raise ValueError("from_pairs expects (state, action) pairs")
         return cls(arr[:, 0] if arr.size else [], arr[:, 1] if arr.size else [])
 
     @classmethod
     def from_trajectories(cls, trajectories: Iterable[Iterable[Sequence[int]]]) -> Demonstrations:
-        """From a list of trajectories, each a sequence of ``(state, action)`` pairs."""
+        """From a list of trajectories, each a sequence of ``(state, action)`` pairs.
+
+        Parameters
+        ----------
+        trajectories : iterable of iterables of (int, int)
+            The ``(state, action)`` pairs of each trajectory.
+
+        Returns
+        -------
+        Demonstrations
+            With trajectory ids ``0, 1, ...`` in the order given.
+        """
         states, actions, ids = [], [], []
         for k, traj in enumerate(trajectories):
             for pair in traj:
@@ -103,13 +138,26 @@ class Demonstrations:
         )
 
     @classmethod
-    def from_imitation(cls, trajectories: Iterable[Any]) -> Demonstrations:
+    def from_imitation(cls, trajectories: Iterable[_ImitationTrajectory]) -> Demonstrations:
         """From imitation-style trajectory objects with ``.obs`` and ``.acts``.
 
         ``obs`` may have one more entry than ``acts`` (the final observation), as in the
         ``imitation`` library; it is dropped. Observations must be integer state indices.
+
+        Parameters
+        ----------
+        trajectories : iterable of trajectory objects
+            Anything with array-like ``obs`` and ``acts`` attributes, such as
+            ``imitation.data.types.Trajectory``.
+
+        Returns
+        -------
+        Demonstrations
+            With trajectory ids ``0, 1, ...`` in the order given.
         """
-        states, actions, ids = [], [], []
+        states: list[np.ndarray] = []
+        actions: list[np.ndarray] = []
+        ids: list[np.ndarray] = []
         for k, traj in enumerate(trajectories):
             obs = np.asarray(traj.obs).reshape(-1)
             acts = np.asarray(traj.acts).reshape(-1)
@@ -130,22 +178,27 @@ class Demonstrations:
     # ------------------------------------------------------------------ access
     @property
     def states(self) -> np.ndarray:
+        """The state of each step, shape (N,), read-only."""
         return self._states
 
     @property
     def actions(self) -> np.ndarray:
+        """The action of each step, shape (N,), read-only."""
         return self._actions
 
     @property
     def trajectory(self) -> np.ndarray:
+        """The trajectory id of each step, shape (N,), read-only."""
         return self._trajectory
 
     @property
     def n_steps(self) -> int:
+        """The number of steps ``N``."""
         return int(self._states.size)
 
     @property
     def n_trajectories(self) -> int:
+        """The number of distinct trajectory ids."""
         return int(np.unique(self._trajectory).size)
 
     def __len__(self) -> int:
@@ -155,7 +208,23 @@ class Demonstrations:
         return f"Demonstrations(n_steps={self.n_steps}, n_trajectories={self.n_trajectories})"
 
     def validate(self, mdp: TabularMDP) -> Demonstrations:
-        """Check that every state and action index exists in ``mdp``; returns ``self``."""
+        """Check that every state and action index exists in ``mdp``.
+
+        Parameters
+        ----------
+        mdp : TabularMDP
+            The MDP the demonstrations were recorded in.
+
+        Returns
+        -------
+        Demonstrations
+            ``self``, so that the call can be chained.
+
+        Raises
+        ------
+        ValueError
+            If a state or an action is out of range.
+        """
         if not isinstance(mdp, TabularMDP):
             raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
         for name, arr, n in (
@@ -171,20 +240,44 @@ class Demonstrations:
         return self
 
     def action_counts(self, mdp: TabularMDP) -> np.ndarray:
-        """Counts of each (state, action) pair, shape (S, A)."""
+        """Counts of each (state, action) pair.
+
+        Parameters
+        ----------
+        mdp : TabularMDP
+            Gives the shape; the demonstrations are validated against it.
+
+        Returns
+        -------
+        ndarray of int, shape (S, A)
+            How often each action was taken in each state.
+        """
         self.validate(mdp)
         counts = np.zeros((mdp.n_states, mdp.n_actions), dtype=np.int64)
         np.add.at(counts, (self._states, self._actions), 1)
         return counts
 
     def coords(self) -> dict[str, list[int]]:
-        """Coordinates for the dims ``step`` and ``trajectory``."""
+        """Coordinates for the dims ``step`` and ``trajectory``.
+
+        Returns
+        -------
+        dict of str to list of int
+            ``{"step": [0, ..., N - 1], "trajectory": [the distinct ids]}``.
+        """
         return {
             "step": list(range(self.n_steps)),
             "trajectory": [int(v) for v in np.unique(self._trajectory)],
         }
 
     def to_dict(self) -> dict[str, np.ndarray]:
+        """The three arrays, as copies (the constructor's keyword arguments).
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``{"states": ..., "actions": ..., "trajectory": ...}``.
+        """
         return {
             "states": np.array(self._states),
             "actions": np.array(self._actions),
@@ -208,19 +301,20 @@ class Demonstrations:
 
 def simulate_demonstrations(
     mdp: TabularMDP,
-    reward: Any,
+    reward: ArrayLike,
     *,
     beta: float,
     n_trajectories: int,
     horizon: int,
     rng: np.random.Generator | int | None = None,
-    bellman: str = "hard",
+    bellman: Bellman = "hard",
 ) -> Demonstrations:
     """Roll out a Boltzmann-rational expert ``pi(a | s) ∝ exp(beta Q*(s, a; R))``.
 
     Parameters
     ----------
     mdp : TabularMDP
+        The MDP the expert acts in.
     reward : array_like
         The expert's reward (see :func:`pymc_birl.mdp.planning.reward_matrix`).
     beta : float
@@ -229,12 +323,14 @@ def simulate_demonstrations(
         Number of rollouts and steps per rollout. A rollout stops early when it reaches a
         terminal state (no action is recorded there).
     rng : numpy Generator or seed, optional
+        Randomness of the start states, actions and transitions.
     bellman : {"hard", "soft"}
         Which Q the expert's softmax acts on (``"soft"`` uses the soft Q with the same beta).
 
     Returns
     -------
     Demonstrations
+        ``n_trajectories`` trajectories of at most ``horizon`` steps.
 
     Examples
     --------
@@ -247,7 +343,7 @@ def simulate_demonstrations(
     >>> demos.n_trajectories
     2
     """
-    rng = np.random.default_rng(rng)
+    gen = np.random.default_rng(rng)
     beta = float(beta)
     if not beta >= 0:
         raise ValueError(f"beta must be non-negative (or inf), got {beta}")
@@ -272,11 +368,11 @@ def simulate_demonstrations(
     init_cdf = np.cumsum(mdp.initial_state_dist)
     states, actions, ids = [], [], []
     for k in range(int(n_trajectories)):
-        s = int(min(np.searchsorted(init_cdf, rng.random(), side="right"), mdp.n_states - 1))
+        s = min(int(np.searchsorted(init_cdf, gen.random(), side="right")), mdp.n_states - 1)
         for _ in range(int(horizon)):
             if terminal[s]:
                 break
-            a = int(min(np.searchsorted(policy_cdf[s], rng.random(), side="right"), n_a - 1))
+            a = min(int(np.searchsorted(policy_cdf[s], gen.random(), side="right")), n_a - 1)
             states.append(s)
             actions.append(a)
             ids.append(k)
@@ -286,11 +382,8 @@ def simulate_demonstrations(
             else:
                 nxt = np.flatnonzero(row)
                 probs = row[nxt]
-            s = int(
-                nxt[
-                    min(np.searchsorted(np.cumsum(probs), rng.random(), side="right"), nxt.size - 1)
-                ]
-            )
+            pick = int(np.searchsorted(np.cumsum(probs), gen.random(), side="right"))
+            s = int(nxt[min(pick, nxt.size - 1)])
     return Demonstrations(
         np.asarray(states, dtype=np.int64),
         np.asarray(actions, dtype=np.int64),

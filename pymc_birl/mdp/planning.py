@@ -16,12 +16,16 @@ their own reward once (see :class:`~pymc_birl.TabularMDP`).
 from __future__ import annotations
 
 import logging
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal, cast, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from pymc_birl.mdp.linalg import PolicyFactor, policy_matrix, policy_matrix_of_actions
+from pymc_birl.mdp.linalg import Matrix, PolicyFactor, policy_matrix, policy_matrix_of_actions
 from pymc_birl.mdp.tabular import TabularMDP
+
+if TYPE_CHECKING:  # only for the hints: the MDP layer does not need xarray
+    from xarray import DataArray
 
 __all__ = [
     "ConvergenceError",
@@ -51,28 +55,41 @@ class ConvergenceError(RuntimeError):
 
 
 # ---------------------------------------------------------------------- rewards
-def reward_from_features(mdp: TabularMDP, weights: Any) -> np.ndarray:
-    """``feature_matrix @ weights`` as an ``(S, A)`` reward matrix."""
+def reward_from_features(mdp: TabularMDP, weights: ArrayLike) -> np.ndarray:
+    """``feature_matrix @ weights`` as an ``(S, A)`` reward matrix.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        An MDP with a ``feature_matrix`` of shape ``(S, F)`` or ``(S, A, F)``.
+    weights : array_like, shape (F,)
+        The reward weights.
+
+    Returns
+    -------
+    ndarray, shape (S, A)
+        The reward; a state-feature reward is repeated over the actions.
+    """
     if mdp.feature_matrix is None:
         raise ValueError("reward_from_features: the MDP has no feature_matrix")
-    weights = np.asarray(weights, dtype=float)
-    if weights.shape != (mdp.n_features,):
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (mdp.n_features,):
         raise ValueError(
-            f"weights must have shape ({mdp.n_features},) to match feature_matrix, "
-            f"got {weights.shape}"
+            f"weights must have shape ({mdp.n_features},) to match feature_matrix, got {w.shape}"
         )
-    r = mdp.feature_matrix @ weights
+    r = mdp.feature_matrix @ w
     if r.ndim == 1:
         r = np.repeat(r[:, None], mdp.n_actions, axis=1)
     return r
 
 
-def reward_matrix(mdp: TabularMDP, reward: Any) -> np.ndarray:
+def reward_matrix(mdp: TabularMDP, reward: ArrayLike) -> np.ndarray:
     """Turn a reward into the ``(S, A)`` matrix every planner uses.
 
     Parameters
     ----------
     mdp : TabularMDP
+        Gives the numbers of states and actions and the features.
     reward : array_like
         ``(S,)``: a state reward, paid for every action in that state; ``(S, A)``: a
         state-action reward; ``(F,)`` with ``F != S``: weights for ``mdp.feature_matrix``.
@@ -82,6 +99,7 @@ def reward_matrix(mdp: TabularMDP, reward: Any) -> np.ndarray:
     Returns
     -------
     ndarray of shape (S, A)
+        A new array (the input is never returned itself).
     """
     r = np.asarray(reward, dtype=float)
     n_s, n_a = mdp.n_states, mdp.n_actions
@@ -101,16 +119,41 @@ def reward_matrix(mdp: TabularMDP, reward: Any) -> np.ndarray:
 
 # ---------------------------------------------------------------------- policies
 def soft_values(q: np.ndarray, beta: float) -> np.ndarray:
-    """``(1 / beta) logsumexp(beta * q)`` over actions, stable for large ``beta * q``."""
+    """``(1 / beta) logsumexp(beta * q)`` over actions, stable for large ``beta * q``.
+
+    Parameters
+    ----------
+    q : ndarray, shape (S, A)
+        Q-values.
+    beta : float
+        Inverse temperature, positive and finite.
+
+    Returns
+    -------
+    ndarray, shape (S,)
+        The soft state values.
+    """
     m = q.max(axis=1)
     return m + np.log(np.exp(beta * (q - m[:, None])).sum(axis=1)) / beta
 
 
-def boltzmann_policy(q: Any, beta: float) -> np.ndarray:
+def boltzmann_policy(q: ArrayLike, beta: float) -> np.ndarray:
     """The Boltzmann (softmax) policy ``pi(a | s) ∝ exp(beta * q(s, a))``.
 
     ``beta = inf`` gives the greedy policy, uniform over tied maximisers; ``beta = 0`` the
     uniform policy.
+
+    Parameters
+    ----------
+    q : array_like, shape (S, A)
+        Q-values.
+    beta : float
+        Inverse temperature, non-negative (``inf`` allowed).
+
+    Returns
+    -------
+    ndarray, shape (S, A)
+        Action probabilities, rows summing to one.
 
     Examples
     --------
@@ -119,31 +162,44 @@ def boltzmann_policy(q: Any, beta: float) -> np.ndarray:
     >>> boltzmann_policy(np.array([[0.0, np.log(3.0)]]), 1.0).round(3)
     array([[0.25, 0.75]])
     """
-    q = np.asarray(q, dtype=float)
-    if q.ndim != 2:
-        raise ValueError(f"q must have shape (S, A), got {q.shape}")
+    qa = np.asarray(q, dtype=float)
+    if qa.ndim != 2:
+        raise ValueError(f"q must have shape (S, A), got {qa.shape}")
     beta = float(beta)
     if beta < 0 or np.isnan(beta):
         raise ValueError(f"beta must be non-negative, got {beta}")
     if np.isinf(beta):
-        best = q >= q.max(axis=1, keepdims=True) - 1e-12 * np.maximum(
-            1.0, np.abs(q).max(axis=1, keepdims=True)
+        best = qa >= qa.max(axis=1, keepdims=True) - 1e-12 * np.maximum(
+            1.0, np.abs(qa).max(axis=1, keepdims=True)
         )
         return best / best.sum(axis=1, keepdims=True)
-    z = beta * (q - q.max(axis=1, keepdims=True))
+    z = beta * (qa - qa.max(axis=1, keepdims=True))
     e = np.exp(z)
     return e / e.sum(axis=1, keepdims=True)
 
 
-def greedy_policy(q: Any) -> np.ndarray:
-    """Deterministic greedy policy: for each state the first maximising action, shape (S,)."""
-    q = np.asarray(q)
-    if q.ndim != 2:
-        raise ValueError(f"q must have shape (S, A), got {q.shape}")
-    return np.argmax(q, axis=1)
+def greedy_policy(q: ArrayLike) -> np.ndarray:
+    """Deterministic greedy policy: for each state the first maximising action, shape (S,).
+
+    Parameters
+    ----------
+    q : array_like, shape (S, A)
+        Q-values.
+
+    Returns
+    -------
+    ndarray of int, shape (S,)
+        The first maximising action of each state.
+    """
+    qa = np.asarray(q)
+    if qa.ndim != 2:
+        raise ValueError(f"q must have shape (S, A), got {qa.shape}")
+    return np.argmax(qa, axis=1)
 
 
-def as_policy_matrix(mdp: TabularMDP, policy: Any, *, name: str = "policy") -> np.ndarray:
+def as_policy_matrix(
+    mdp: TabularMDP, policy: ArrayLike | DataArray, *, name: str = "policy"
+) -> np.ndarray:
     """Any policy as an ``(S, A)`` array of action probabilities.
 
     Parameters
@@ -159,6 +215,7 @@ def as_policy_matrix(mdp: TabularMDP, policy: Any, *, name: str = "policy") -> n
     Returns
     -------
     ndarray of shape (S, A)
+        Action probabilities (one-hot rows for a deterministic policy).
 
     Examples
     --------
@@ -170,7 +227,7 @@ def as_policy_matrix(mdp: TabularMDP, policy: Any, *, name: str = "policy") -> n
     n_s, n_a = mdp.n_states, mdp.n_actions
     dims = getattr(policy, "dims", None)
     if dims is not None and set(dims) == {"state", "action"}:
-        policy = policy.transpose("state", "action")
+        policy = cast("DataArray", policy).transpose("state", "action")
     arr = np.asarray(getattr(policy, "values", policy))
     if arr.ndim == 1:
         if arr.shape != (n_s,) or not np.issubdtype(arr.dtype, np.integer):
@@ -201,11 +258,11 @@ def as_policy_matrix(mdp: TabularMDP, policy: Any, *, name: str = "policy") -> n
     return arr / arr.sum(axis=1, keepdims=True)
 
 
-def _next_values(t_cont: Any, v: np.ndarray, n_s: int, n_a: int) -> np.ndarray:
+def _next_values(t_cont: Matrix, v: np.ndarray, n_s: int, n_a: int) -> np.ndarray:
     return np.asarray(t_cont @ v).reshape(n_s, n_a)
 
 
-def _check_q_init(q_init: Any, shape: tuple[int, int]) -> np.ndarray:
+def _check_q_init(q_init: ArrayLike, shape: tuple[int, ...]) -> np.ndarray:
     q = np.asarray(q_init, dtype=float)
     if q.shape != shape:
         raise ValueError(f"q_init must have shape {shape}, got {q.shape}")
@@ -258,22 +315,24 @@ def _check_bellman(bellman: str, beta: float) -> float:
 
 def value_iteration(
     mdp: TabularMDP,
-    reward: Any,
+    reward: ArrayLike,
     *,
     bellman: Bellman = "hard",
     beta: float = 1.0,
     tol: float = 1e-10,
     max_iter: int = 100_000,
-    q_init: Any = None,
+    q_init: ArrayLike | None = None,
 ) -> np.ndarray:
     """Q-values by value iteration (successive Bellman sweeps).
 
     Parameters
     ----------
     mdp : TabularMDP
+        The MDP to plan in.
     reward : array_like
         See :func:`reward_matrix`.
     bellman : {"hard", "soft"}
+        The Bellman operator (see the module docstring).
     beta : float
         Inverse temperature of the soft operator (ignored for ``"hard"``).
     tol : float
@@ -287,6 +346,7 @@ def value_iteration(
     Returns
     -------
     ndarray of shape (S, A)
+        The Q-values of the fixed point.
 
     Examples
     --------
@@ -324,11 +384,45 @@ def value_iteration(
     )
 
 
+# The overloads tell the type checker which of the two results a call gets.
+@overload
 def policy_iteration(
     mdp: TabularMDP,
-    reward: Any,
+    reward: ArrayLike,
     *,
-    q_init: Any = None,
+    q_init: ArrayLike | None = ...,
+    max_iter: int = ...,
+    return_policy: Literal[False] = ...,
+) -> np.ndarray: ...
+
+
+@overload
+def policy_iteration(
+    mdp: TabularMDP,
+    reward: ArrayLike,
+    *,
+    q_init: ArrayLike | None = ...,
+    max_iter: int = ...,
+    return_policy: Literal[True],
+) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@overload
+def policy_iteration(
+    mdp: TabularMDP,
+    reward: ArrayLike,
+    *,
+    q_init: ArrayLike | None = ...,
+    max_iter: int = ...,
+    return_policy: bool,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]: ...
+
+
+def policy_iteration(
+    mdp: TabularMDP,
+    reward: ArrayLike,
+    *,
+    q_init: ArrayLike | None = None,
     max_iter: int = 1000,
     return_policy: bool = False,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -341,18 +435,22 @@ def policy_iteration(
     Parameters
     ----------
     mdp : TabularMDP
+        The MDP to plan in.
     reward : array_like
         See :func:`reward_matrix`.
     q_init : array_like (S, A), optional
         Warm start: the first policy is greedy in ``q_init`` (else in the reward).
     max_iter : int
+        Raise :class:`ConvergenceError` after this many policy improvements.
     return_policy : bool
         Also return the optimal deterministic policy, shape (S,).
 
     Returns
     -------
     q : ndarray (S, A)
+        The optimal Q-values.
     policy : ndarray (S,), only if ``return_policy``
+        The optimal deterministic policy.
     """
     r = reward_matrix(mdp, reward)
     n_s, n_a = r.shape
@@ -375,17 +473,37 @@ def policy_iteration(
 
 def soft_policy_iteration(
     mdp: TabularMDP,
-    reward: Any,
+    reward: ArrayLike,
     *,
     beta: float = 1.0,
     tol: float = 1e-13,
     max_iter: int = 200,
-    q_init: Any = None,
+    q_init: ArrayLike | None = None,
 ) -> np.ndarray:
     """Soft (MaxEnt) Q-values by Newton's method / soft policy iteration.
 
     Converges in a handful of exact policy evaluations where soft value iteration needs
     hundreds of sweeps; the result is the same fixed point.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP to plan in.
+    reward : array_like
+        See :func:`reward_matrix`.
+    beta : float
+        Inverse temperature of the soft operator, positive and finite.
+    tol : float
+        Stop once the relative change of ``V`` is at most ``tol`` (or rounding stalls it).
+    max_iter : int
+        Raise :class:`ConvergenceError` after this many Newton steps.
+    q_init : array_like (S, A), optional
+        Warm start: the first ``V`` is the soft value of ``q_init`` (else zero).
+
+    Returns
+    -------
+    ndarray of shape (S, A)
+        The soft Q-values.
     """
     beta = _check_bellman("soft", beta)
     r = reward_matrix(mdp, reward)
@@ -410,12 +528,15 @@ def soft_policy_iteration(
     )
 
 
-def policy_evaluation(mdp: TabularMDP, reward: Any, policy: Any) -> tuple[np.ndarray, np.ndarray]:
+def policy_evaluation(
+    mdp: TabularMDP, reward: ArrayLike, policy: ArrayLike | DataArray
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact value of a policy: ``V^pi = (I - gamma P_pi)^{-1} r_pi`` and ``Q^pi``.
 
     Parameters
     ----------
     mdp : TabularMDP
+        The MDP.
     reward : array_like
         See :func:`reward_matrix`.
     policy : array_like
@@ -424,7 +545,9 @@ def policy_evaluation(mdp: TabularMDP, reward: Any, policy: Any) -> tuple[np.nda
     Returns
     -------
     v : ndarray (S,)
+        ``V^pi``.
     q : ndarray (S, A)
+        ``Q^pi``.
     """
     r = reward_matrix(mdp, reward)
     pi = as_policy_matrix(mdp, policy)
@@ -435,7 +558,12 @@ def policy_evaluation(mdp: TabularMDP, reward: Any, policy: Any) -> tuple[np.nda
     return v, q
 
 
-def state_occupancy(mdp: TabularMDP, policy: Any, *, initial_state_dist: Any = None) -> np.ndarray:
+def state_occupancy(
+    mdp: TabularMDP,
+    policy: ArrayLike | DataArray,
+    *,
+    initial_state_dist: ArrayLike | None = None,
+) -> np.ndarray:
     """Discounted state occupancy ``d(s) = sum_t gamma^t P(s_t = s)`` under ``policy``.
 
     ``d^T = mu^T (I - gamma P_pi)^{-1}`` with the start distribution ``mu``. Without terminal
@@ -447,10 +575,16 @@ def state_occupancy(mdp: TabularMDP, policy: Any, *, initial_state_dist: Any = N
     Parameters
     ----------
     mdp : TabularMDP
+        The MDP.
     policy : array_like
         ``(S,)`` integer actions or ``(S, A)`` probabilities.
     initial_state_dist : array_like (S,), optional
         Defaults to ``mdp.initial_state_dist``.
+
+    Returns
+    -------
+    ndarray, shape (S,)
+        ``d(s)``.
     """
     pi = as_policy_matrix(mdp, policy)
     mu = (
@@ -465,20 +599,62 @@ def state_occupancy(mdp: TabularMDP, policy: Any, *, initial_state_dist: Any = N
 
 
 def state_action_occupancy(
-    mdp: TabularMDP, policy: Any, *, initial_state_dist: Any = None
+    mdp: TabularMDP,
+    policy: ArrayLike | DataArray,
+    *,
+    initial_state_dist: ArrayLike | None = None,
 ) -> np.ndarray:
-    """Discounted state-action occupancy ``d(s, a) = d(s) pi(a | s)``, shape (S, A)."""
+    """Discounted state-action occupancy ``d(s, a) = d(s) pi(a | s)``, shape (S, A).
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP.
+    policy : array_like
+        ``(S,)`` integer actions or ``(S, A)`` probabilities.
+    initial_state_dist : array_like (S,), optional
+        Defaults to ``mdp.initial_state_dist``.
+
+    Returns
+    -------
+    ndarray, shape (S, A)
+        ``d(s, a)``.
+    """
     pi = as_policy_matrix(mdp, policy)
     return state_occupancy(mdp, pi, initial_state_dist=initial_state_dist)[:, None] * pi
 
 
 def bellman_residual(
-    mdp: TabularMDP, reward: Any, q: Any, *, bellman: Bellman = "hard", beta: float = 1.0
+    mdp: TabularMDP,
+    reward: ArrayLike,
+    q: ArrayLike,
+    *,
+    bellman: Bellman = "hard",
+    beta: float = 1.0,
 ) -> float:
-    """Sup-norm of ``Q - (R + gamma T V(Q))``: zero exactly at the fixed point."""
+    """Sup-norm of ``Q - (R + gamma T V(Q))``: zero exactly at the fixed point.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP.
+    reward : array_like
+        See :func:`reward_matrix`.
+    q : array_like, shape (S, A)
+        The Q-values to test.
+    bellman : {"hard", "soft"}
+        The Bellman operator.
+    beta : float
+        Inverse temperature of the soft operator (ignored for ``"hard"``).
+
+    Returns
+    -------
+    float
+        ``max |Q - (R + gamma T V(Q))|``.
+    """
     beta = _check_bellman(bellman, beta)
     r = reward_matrix(mdp, reward)
-    q = np.asarray(q, dtype=float)
-    v = q.max(axis=1) if bellman == "hard" else soft_values(q, beta)
+    qa = np.asarray(q, dtype=float)
+    v = qa.max(axis=1) if bellman == "hard" else soft_values(qa, beta)
     target = r + mdp.discount * mdp.expected_next(v)
-    return float(np.abs(q - target).max())
+    return float(np.abs(qa - target).max())

@@ -3,19 +3,31 @@
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Hashable, Sequence
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 
 __all__ = ["TabularMDP", "read_only_copy"]
 
 _ROW_SUM_TOL = 1e-8
 
 
-def read_only_copy(array: np.ndarray) -> np.ndarray:
-    """A copy of ``array`` that cannot be written to (immutable MDP and game attributes)."""
+def read_only_copy(array: ArrayLike) -> np.ndarray:
+    """A copy of ``array`` that cannot be written to (immutable MDP and game attributes).
+
+    Parameters
+    ----------
+    array : array_like
+        The values to copy.
+
+    Returns
+    -------
+    ndarray
+        A new array with the ``writeable`` flag off.
+    """
     array = np.array(array, copy=True)
     array.setflags(write=False)
     return array
@@ -36,7 +48,7 @@ class TabularMDP:
         Start-state distribution. Defaults to uniform over the non-terminal states.
     feature_matrix : array_like of shape (S, F) or (S, A, F), optional
         Reward features, for rewards that are linear in a weight vector.
-    terminal_states : sequence of int, optional
+    terminal_states : array_like of int, optional
         Absorbing states. Their rows of ``transition_matrix`` are replaced by self-loops, and
         an episode ends there: a terminal state pays its own reward ``R(s, a)`` once and nothing
         after it, so ``Q(s, a) = R(s, a)`` and ``V(s) = max_a R(s, a)`` (hard operator).
@@ -66,14 +78,14 @@ class TabularMDP:
 
     def __init__(
         self,
-        transition_matrix: Any,
+        transition_matrix: ArrayLike | sp.spmatrix | sp.sparray,
         discount: float,
         *,
-        initial_state_dist: Any = None,
-        feature_matrix: Any = None,
-        terminal_states: Sequence[int] | None = None,
-        state_labels: Sequence[Any] | None = None,
-        action_labels: Sequence[Any] | None = None,
+        initial_state_dist: ArrayLike | None = None,
+        feature_matrix: ArrayLike | None = None,
+        terminal_states: ArrayLike | None = None,
+        state_labels: Sequence[Hashable] | None = None,
+        action_labels: Sequence[Hashable] | None = None,
     ) -> None:
         t2d, n_states, n_actions, is_sparse = _check_transitions(transition_matrix)
         self._n_states = n_states
@@ -233,6 +245,12 @@ class TabularMDP:
 
         Tuple labels (such as gridworld ``(row, col)``) are turned into strings such as
         ``"(0, 1)"``, because netcdf cannot store tuples as coordinate values.
+
+        Returns
+        -------
+        dict of str to list
+            ``{"state": [...], "action": [...]}``, plus ``"feature": [0, ..., F - 1]`` when the
+            MDP has features.
         """
         coords = {
             "state": [_coord_value(v) for v in self.state_labels],
@@ -243,22 +261,38 @@ class TabularMDP:
         return coords
 
     # ------------------------------------------------------------------ numerics
-    def expected_next(self, values: np.ndarray) -> np.ndarray:
-        """``sum_s' T_cont(s, a, s') values[s']`` as an ``(S, A)`` array."""
+    def expected_next(self, values: ArrayLike) -> np.ndarray:
+        """``sum_s' T_cont(s, a, s') values[s']`` as an ``(S, A)`` array.
+
+        Parameters
+        ----------
+        values : array_like, shape (S,)
+            A value per state.
+
+        Returns
+        -------
+        ndarray, shape (S, A)
+            The expected value of the next state (zero at terminal states).
+        """
         return np.asarray(self._t_cont @ values).reshape(self._n_states, self._n_actions)
 
     def policy_transitions(
-        self, policy: np.ndarray, *, continuation: bool = True
+        self, policy: ArrayLike, *, continuation: bool = True
     ) -> np.ndarray | sp.csr_matrix:
         """The state-to-state matrix ``P_pi[s, s'] = sum_a pi(a | s) T(s, a, s')``.
 
         Parameters
         ----------
-        policy : ndarray
+        policy : array_like
             Either ``(S,)`` integer actions (deterministic) or ``(S, A)`` probabilities.
         continuation : bool
             If true (default), terminal rows are zero (the episode ends there), which is the
             matrix of every Bellman equation; if false, terminal rows are self-loops.
+
+        Returns
+        -------
+        ndarray or scipy.sparse.csr_matrix, shape (S, S)
+            ``P_pi``, sparse when the MDP is.
         """
         t2d = self._t_cont if continuation else self._t2d
         n_s, n_a = self._n_states, self._n_actions
@@ -324,7 +358,14 @@ class TabularMDP:
         return (_rebuild, (self.to_dict(),))
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain arrays and lists that :meth:`from_dict` turns back into the same MDP."""
+        """Plain arrays and lists that :meth:`from_dict` turns back into the same MDP.
+
+        Returns
+        -------
+        dict of str
+            Sizes, discount, start distribution, terminal states, labels, features and the
+            transitions (dense, or as COO rows, columns and data when sparse).
+        """
         out: dict[str, Any] = {
             "n_states": self._n_states,
             "n_actions": self._n_actions,
@@ -347,7 +388,18 @@ class TabularMDP:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TabularMDP:
-        """Rebuild an MDP written by :meth:`to_dict`."""
+        """Rebuild an MDP written by :meth:`to_dict`.
+
+        Parameters
+        ----------
+        data : dict of str
+            The output of :meth:`to_dict` (or the same keys read back from a file).
+
+        Returns
+        -------
+        TabularMDP
+            An MDP equal to the one that wrote ``data``.
+        """
         n_s, n_a = int(data["n_states"]), int(data["n_actions"])
         if data["sparse"]:
             t = sp.csr_matrix(

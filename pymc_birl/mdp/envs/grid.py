@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import Any
 
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 
 from pymc_birl.mdp.tabular import TabularMDP
 
@@ -32,8 +32,8 @@ def gridworld(
     discount: float = 0.95,
     walls: Iterable[Sequence[int]] | None = None,
     terminal_cells: Iterable[Sequence[int]] | None = None,
-    initial_state_dist: Any = None,
-    feature_matrix: Any = None,
+    initial_state_dist: ArrayLike | None = None,
+    feature_matrix: ArrayLike | None = None,
     sparse: bool | None = None,
 ) -> TabularMDP:
     """A gridworld with actions up, down, left, right.

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from pymc_birl.mdp.tabular import TabularMDP
+
+if TYPE_CHECKING:  # gymnasium is optional: an env is only read, never imported at run time
+    import gymnasium
 
 __all__ = ["from_gymnasium"]
 
@@ -16,7 +19,7 @@ _log = logging.getLogger("pymc_birl")
 
 
 def from_gymnasium(
-    env: Any, *, discount: float = 0.99, sparse: bool | None = None
+    env: gymnasium.Env, *, discount: float = 0.99, sparse: bool | None = None
 ) -> tuple[TabularMDP, np.ndarray]:
     """Convert a gymnasium toy-text environment (one with ``env.unwrapped.P``).
 
@@ -37,6 +40,7 @@ def from_gymnasium(
     Returns
     -------
     mdp : TabularMDP
+        The dynamics, with the terminal states found in ``P``.
     reward : ndarray (S, A)
         The expected immediate reward ``sum_s' P(s' | s, a) r(s, a, s')``; zero at terminal
         states.
@@ -48,7 +52,8 @@ def from_gymnasium(
     >>> mdp.n_states, mdp.n_actions  # doctest: +SKIP
     (16, 4)
     """
-    base = getattr(env, "unwrapped", env)
+    # Any: the toy-text attributes read here (P, Discrete spaces' n) are not on gymnasium.Env
+    base: Any = getattr(env, "unwrapped", env)
     table = getattr(base, "P", None)
     if table is None:
         raise TypeError(

@@ -16,6 +16,20 @@ def chain(n_states: int, *, slip: float = 0.1, discount: float = 0.9) -> Tabular
     The intended move succeeds with probability ``1 - slip``; otherwise the agent moves the
     other way. Moves off either end stay put.
 
+    Parameters
+    ----------
+    n_states : int
+        The length of the chain, at least 1.
+    slip : float
+        The probability, in ``[0, 1]``, of moving the other way.
+    discount : float
+        gamma.
+
+    Returns
+    -------
+    TabularMDP
+        Dense, with actions ``["left", "right"]``.
+
     Examples
     --------
     >>> from pymc_birl import envs
@@ -52,6 +66,24 @@ def random_mdp(
     Next states are drawn uniformly without replacement and their probabilities from a flat
     Dirichlet, so the transition matrix has ``S * A * branching`` nonzeros.
 
+    Parameters
+    ----------
+    n_states, n_actions : int
+        The sizes ``S`` and ``A``.
+    branching : int
+        The number of next states of each ``(s, a)``, in ``[1, S]``.
+    rng : numpy Generator or seed, optional
+        Randomness of the next states and their probabilities.
+    discount : float
+        gamma.
+    sparse : bool
+        Store the transitions as a sparse matrix (else dense ``(S, A, S)``).
+
+    Returns
+    -------
+    TabularMDP
+        The random MDP.
+
     Examples
     --------
     >>> from pymc_birl import envs
@@ -59,15 +91,15 @@ def random_mdp(
     >>> mdp.n_transitions
     600
     """
-    rng = np.random.default_rng(rng)
+    gen = np.random.default_rng(rng)
     n_states, n_actions, branching = int(n_states), int(n_actions), int(branching)
     if n_states < 1 or n_actions < 1:
         raise ValueError("n_states and n_actions must be positive")
     if not 1 <= branching <= n_states:
         raise ValueError(f"branching must lie in [1, n_states={n_states}], got {branching}")
     n_rows = n_states * n_actions
-    cols = np.stack([rng.choice(n_states, size=branching, replace=False) for _ in range(n_rows)])
-    probs = rng.dirichlet(np.ones(branching), size=n_rows)
+    cols = np.stack([gen.choice(n_states, size=branching, replace=False) for _ in range(n_rows)])
+    probs = gen.dirichlet(np.ones(branching), size=n_rows)
     t = sp.csr_matrix(
         (probs.ravel(), (np.repeat(np.arange(n_rows), branching), cols.ravel())),
         shape=(n_rows, n_states),
