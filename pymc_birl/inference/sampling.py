@@ -243,18 +243,19 @@ def fit(
             f"(one of {['nuts', *_EXTERNAL_NUTS]}), not nuts_sampler="
         )
     model = pm.modelcontext(model)
+    resolved: str = method
     if method == "auto":
         chosen = default_sampler(_n_states_of(model))
-        method = "nuts" if chosen == "pymc" else chosen
-    _log.info("pymc_birl.inference.fit: method=%r", method)
+        resolved = "nuts" if chosen == "pymc" else chosen
+    _log.info("pymc_birl.inference.fit: method=%r", resolved)
     opts = dict(options)
     log_likelihood = True
     with model:
-        if method in _MCMC_METHODS:
+        if resolved in _MCMC_METHODS:
             idata_kwargs = dict(opts.pop("idata_kwargs", None) or {})
             log_likelihood = bool(idata_kwargs.setdefault("log_likelihood", True))
-            _mcmc_defaults(model, method, opts)
-            if method == "nutpie":
+            _mcmc_defaults(model, resolved, opts)
+            if resolved == "nutpie":
                 # PyMC ignores idata_kwargs for nutpie (with a warning): the log likelihood
                 # is computed below instead
                 idata_kwargs.pop("log_likelihood")
@@ -268,7 +269,7 @@ def fit(
                 idata_kwargs=idata_kwargs or None,
                 **opts,
             )
-        elif method == "advi":
+        elif resolved == "advi":
             n = int(opts.pop("n", 20_000))
             draws = int(opts.pop("draws", 1000))
             clear_cache()
@@ -281,7 +282,7 @@ def fit(
             idata = _map_idata(model, pm.find_MAP(progressbar=progressbar, **opts))
         if log_likelihood and "log_likelihood" not in idata.groups() and model.observed_RVs:
             pm.compute_log_likelihood(idata, progressbar=False)
-    idata.posterior.attrs[FIT_METHOD_ATTR] = method
+    idata.posterior.attrs[FIT_METHOD_ATTR] = resolved
     return idata
 
 
@@ -309,15 +310,18 @@ def sample(
     -------
     arviz.InferenceData
     """
-    if nuts_sampler is None:
-        method = "auto"
-    elif nuts_sampler in ("pymc", *_EXTERNAL_NUTS):
-        method = "nuts" if nuts_sampler == "pymc" else nuts_sampler
-    else:
+    methods: dict[str | None, FitMethod] = {
+        None: "auto",
+        "pymc": "nuts",
+        "nutpie": "nutpie",
+        "numpyro": "numpyro",
+        "blackjax": "blackjax",
+    }
+    if nuts_sampler not in methods:
         raise ValueError(
             f"unknown nuts_sampler {nuts_sampler!r}; valid ones are {['pymc', *_EXTERNAL_NUTS]}"
         )
-    return fit(model, method=method, **kwargs)
+    return fit(model, method=methods[nuts_sampler], **kwargs)
 
 
 def _mcmc_defaults(model: pm.Model, method: str, opts: dict[str, Any]) -> None:
