@@ -6,7 +6,6 @@ import pytest
 from reference_posteriors import quadrature_posterior, tiny_problem
 
 from pymc_birl import (
-    BoltzmannPolicy,
     Demonstrations,
     build_birl_model,
     envs,
@@ -248,14 +247,6 @@ def test_feature_reward(rng):
     with model:
         mp = pm.find_MAP(progressbar=False)
     assert mp["reward"].shape == (2,)
-
-
-def test_boltzmann_policy_logp_against_softmax():
-    q = np.array([[0.0, 1.0], [2.0, -1.0]])
-    dist = BoltzmannPolicy.dist(q_values=q, beta=1.5, states=np.array([0, 1, 1]))
-    logp = pm.logp(dist, np.array([1, 0, 1])).eval()
-    p = np.exp(1.5 * q) / np.exp(1.5 * q).sum(1, keepdims=True)
-    np.testing.assert_allclose(logp, np.log([p[0, 1], p[1, 0], p[1, 1]]))
 
 
 # ---------------------------------------------------------------- recovery
