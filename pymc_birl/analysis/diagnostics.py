@@ -5,12 +5,13 @@ from __future__ import annotations
 import arviz as az
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 __all__ = ["trajectory_log_likelihood"]
 
 
 def trajectory_log_likelihood(
-    idata: az.InferenceData, *, var_name: str = "actions", trajectory: np.ndarray | None = None
+    idata: az.InferenceData, *, var_name: str = "actions", trajectory: ArrayLike | None = None
 ) -> az.InferenceData:
     """Sum the pointwise log-likelihood over the steps of each trajectory.
 
@@ -24,7 +25,7 @@ def trajectory_log_likelihood(
         With a ``log_likelihood`` group (``idata_kwargs={"log_likelihood": True}``).
     var_name : str
         The observed variable (``"actions"`` in :func:`pymc_birl.build_birl_model`).
-    trajectory : array of int (N,), optional
+    trajectory : array_like of int (N,), optional
         The trajectory id of each step; by default ``constant_data["trajectory"]``.
 
     Returns

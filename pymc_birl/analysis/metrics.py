@@ -20,15 +20,17 @@ Values are expected discounted returns from the start distribution ``mu``
 from __future__ import annotations
 
 import logging
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
 import xarray as xr
+from numpy.typing import ArrayLike
 from scipy import stats
 
 from pymc_birl.analysis._checks import check_alpha, check_mdp
 from pymc_birl.analysis.posterior import (
+    Posterior,
     _flatten_dataarray,
     _posterior_dataarray,
     cvar_of_values,
@@ -47,6 +49,9 @@ from pymc_birl.mdp.planning import (
     reward_matrix,
 )
 
+if TYPE_CHECKING:  # arviz is slow to import, and only the hints need it here
+    from arviz import InferenceData
+
 __all__ = [
     "reward_loss",
     "normalized_reward_distance",
@@ -64,7 +69,7 @@ _log = logging.getLogger("pymc_birl")
 
 
 # ---------------------------------------------------------------------- reward losses
-def _raw_draws(posterior: Any, var_name: str) -> np.ndarray:
+def _raw_draws(posterior: Posterior, var_name: str) -> np.ndarray:
     """Draws of ``var_name`` as stored, shape ``(n, *event)``, without mapping to (S, A)."""
     data = _posterior_dataarray(posterior, var_name)
     if isinstance(data, xr.DataArray):
@@ -78,7 +83,7 @@ def _raw_draws(posterior: Any, var_name: str) -> np.ndarray:
     return values
 
 
-def _point_estimate(draws: np.ndarray, estimator: Any) -> np.ndarray:
+def _point_estimate(draws: np.ndarray, estimator: str | ArrayLike) -> np.ndarray:
     if isinstance(estimator, str):
         if estimator == "mean":
             return draws.mean(axis=0)
@@ -104,10 +109,10 @@ def _mean_power(diff: np.ndarray, ord: float) -> float:
 
 
 def reward_loss(
-    posterior: Any,
-    true_reward: Any,
+    posterior: Posterior,
+    true_reward: ArrayLike,
     *,
-    estimator: Literal["mean", "median"] | Any = "mean",
+    estimator: Literal["mean", "median"] | ArrayLike = "mean",
     ord: float = 1,
     mdp: TabularMDP | None = None,
     var_name: str = "reward",
@@ -135,11 +140,14 @@ def reward_loss(
     ord : float
         The power of the loss (positive, or ``numpy.inf``).
     mdp : TabularMDP, optional
+        Compare ``(S, A)`` rewards instead of raw draws.
     var_name : str
+        The posterior variable holding the reward.
 
     Returns
     -------
     float
+        The loss, non-negative.
 
     Examples
     --------
@@ -178,8 +186,8 @@ def _normalise(x: np.ndarray, method: str) -> np.ndarray:
 
 
 def normalized_reward_distance(
-    reward: Any,
-    true_reward: Any,
+    reward: Posterior,
+    true_reward: ArrayLike,
     *,
     method: Literal["center", "standardize", "pearson"] = "center",
     ord: float = 1,
@@ -213,18 +221,23 @@ def normalized_reward_distance(
     reward : array_like or posterior
         A reward, or a posterior whose ``estimator`` (mean or median) is compared.
     true_reward : array_like
+        The reference reward.
     method : {"center", "standardize", "pearson"}
+        What is removed before comparing (see above).
     ord : float
+        The power of the loss, as in :func:`reward_loss`.
     mdp : TabularMDP, optional
         Compare ``(S, A)`` rewards (needed for feature weights, or to compare a state reward
         with a state-action one); without it both must have the same shape.
     estimator : {"mean", "median"}
         Used when ``reward`` is a posterior (InferenceData, Dataset or DataArray).
     var_name : str
+        The posterior variable holding the reward.
 
     Returns
     -------
     float
+        The distance, non-negative.
 
     Examples
     --------
@@ -263,7 +276,9 @@ def normalized_reward_distance(
 
 
 # ---------------------------------------------------------------------- policy losses
-def _optimal_values(mdp: TabularMDP, reward: np.ndarray, q_init=None):
+def _optimal_values(
+    mdp: TabularMDP, reward: np.ndarray, q_init: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     q, actions = policy_iteration(mdp, reward, q_init=q_init, return_policy=True)
     return q[np.arange(mdp.n_states), actions], q
 
@@ -274,11 +289,11 @@ def _clip_rounding(diff: np.ndarray, scale: float) -> np.ndarray:
 
 
 def expected_value_difference(
-    policy: Any,
+    policy: ArrayLike,
     mdp: TabularMDP,
-    true_reward: Any,
+    true_reward: ArrayLike,
     *,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
 ) -> float:
     """``mu @ V*_R - mu @ V^pi_R`` under the true reward ``R``: the expected value difference.
 
@@ -289,10 +304,18 @@ def expected_value_difference(
     Parameters
     ----------
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
+        The policy to score.
     mdp : TabularMDP
+        The MDP.
     true_reward : array_like
         Any reward :func:`pymc_birl.mdp.planning.reward_matrix` accepts.
     initial_state_dist : array_like (S,), optional
+        ``mu`` (default the MDP's).
+
+    Returns
+    -------
+    float
+        The expected value difference, non-negative.
 
     Examples
     --------
@@ -313,11 +336,29 @@ def expected_value_difference(
     return float(_clip_rounding(np.array(diff), float(np.abs(v_star).max())))
 
 
-def policy_loss(policy: Any, mdp: TabularMDP, true_reward: Any, *, ord: float = 1) -> float:
+def policy_loss(
+    policy: ArrayLike, mdp: TabularMDP, true_reward: ArrayLike, *, ord: float = 1
+) -> float:
     """Ramachandran & Amir's policy loss ``||V*_R - V^pi_R||_ord`` over states.
 
     A vector norm of the per-state value gap (every entry is non-negative), in contrast with
     :func:`expected_value_difference`, which weights the gap by the start distribution.
+
+    Parameters
+    ----------
+    policy : DataArray (state, action), array_like (S, A) or (S,) of int
+        The policy to score.
+    mdp : TabularMDP
+        The MDP.
+    true_reward : array_like
+        Any reward :func:`pymc_birl.mdp.planning.reward_matrix` accepts.
+    ord : float
+        The order of the vector norm (:func:`numpy.linalg.norm`).
+
+    Returns
+    -------
+    float
+        The norm of the value gap.
 
     Examples
     --------
@@ -338,16 +379,29 @@ def policy_loss(policy: Any, mdp: TabularMDP, true_reward: Any, *, ord: float = 
 
 
 def expected_value_difference_draws(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
-    policy: Any,
+    policy: ArrayLike,
     *,
     var_name: str = "reward",
     max_draws: int | None = None,
     rng: np.random.Generator | int | None = None,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
 ) -> xr.DataArray:
     """``EVD_k = mu @ V*_{R_k} - mu @ V^pi_{R_k}`` for every posterior draw ``R_k``.
+
+    Parameters
+    ----------
+    posterior : InferenceData, Dataset, DataArray or array_like
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
+    mdp : TabularMDP
+        The MDP.
+    policy : DataArray (state, action), array_like (S, A) or (S,) of int
+        The policy to score.
+    var_name, max_draws, rng
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
+    initial_state_dist : array_like (S,), optional
+        ``mu`` (default the MDP's).
 
     Returns
     -------
@@ -364,7 +418,7 @@ def expected_value_difference_draws(
     )
 
 
-def _evd_of_draws(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray):
+def _evd_of_draws(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray) -> np.ndarray:
     v_pi = policy_values(draws, mdp, pi, mu)
     v_star = np.empty(draws.shape[0])
     q = None
@@ -375,16 +429,16 @@ def _evd_of_draws(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.nda
 
 
 def value_at_risk_bound(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
-    policy: Any,
+    policy: ArrayLike,
     *,
     alpha: float = 0.95,
     delta: float | None = None,
     var_name: str = "reward",
     max_draws: int | None = None,
     rng: np.random.Generator | int | None = None,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
 ) -> float:
     """A high-confidence upper bound on the expected value difference of ``policy``.
 
@@ -405,8 +459,11 @@ def value_at_risk_bound(
     Parameters
     ----------
     posterior : InferenceData, Dataset, DataArray or array_like
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
     mdp : TabularMDP
+        The MDP.
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
+        The policy to bound.
     alpha : float
         Confidence level of the bound, in ``[0, 1)``.
     delta : float, optional
@@ -417,6 +474,7 @@ def value_at_risk_bound(
     Returns
     -------
     float
+        The bound on the expected value difference.
 
     Raises
     ------
@@ -460,16 +518,34 @@ def value_at_risk_bound(
 
 
 def policy_value_draws(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
-    policy: Any,
+    policy: ArrayLike,
     *,
     var_name: str = "reward",
     max_draws: int | None = None,
     rng: np.random.Generator | int | None = None,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
 ) -> xr.DataArray:
     """``mu @ V^pi_{R_k}`` for every posterior draw ``R_k`` (one linear solve for all).
+
+    Parameters
+    ----------
+    posterior : InferenceData, Dataset, DataArray or array_like
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
+    mdp : TabularMDP
+        The MDP.
+    policy : DataArray (state, action), array_like (S, A) or (S,) of int
+        The policy to evaluate.
+    var_name, max_draws, rng
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
+    initial_state_dist : array_like (S,), optional
+        ``mu`` (default the MDP's).
+
+    Returns
+    -------
+    xarray.DataArray
+        Dim ``draw`` (the flattened, possibly thinned samples), named ``policy_value``.
 
     Examples
     --------
@@ -490,11 +566,23 @@ def policy_value_draws(
     )
 
 
-def conditional_value_at_risk(values: Any, *, alpha: float) -> float:
+def conditional_value_at_risk(values: ArrayLike, *, alpha: float) -> float:
     """Mean of the worst ``1 - alpha`` fraction of equally likely ``values``.
 
     The convention of :func:`pymc_birl.analysis.policy.cvar_policy`; see
     :func:`pymc_birl.analysis.posterior.cvar_of_values`.
+
+    Parameters
+    ----------
+    values : array_like
+        The values, flattened.
+    alpha : float
+        Risk level in ``[0, 1)``.
+
+    Returns
+    -------
+    float
+        ``CVaR_alpha`` of ``values``.
 
     Examples
     --------
@@ -507,9 +595,9 @@ def conditional_value_at_risk(values: Any, *, alpha: float) -> float:
 
 # ---------------------------------------------------------------------- variance split
 def value_variance_decomposition(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
-    policy: Any,
+    policy: ArrayLike,
     *,
     method: Literal["exact", "rollout"] = "exact",
     n_rollouts: int | None = None,
@@ -517,7 +605,7 @@ def value_variance_decomposition(
     horizon: int | None = None,
     var_name: str = "reward",
     max_draws: int | None = None,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
 ) -> xr.Dataset:
     """Split the variance of the discounted return into aleatoric and epistemic parts.
 
@@ -540,8 +628,11 @@ def value_variance_decomposition(
     Parameters
     ----------
     posterior : InferenceData, Dataset, DataArray or array_like
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
     mdp : TabularMDP
+        The MDP.
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
+        The policy whose return is split.
     method : {"exact", "rollout"}
         ``"exact"``: ``Var(G | R)`` from the second moment ``M = E[G^2 | s_0 = s]``, which
         solves ``(I - gamma^2 P_pi) M = sum_a pi(a|s) (R^2 + 2 gamma R (T V))`` (two sparse
@@ -582,8 +673,8 @@ def value_variance_decomposition(
     if method == "exact" and n_rollouts is not None:
         raise ValueError("n_rollouts is only used with method='rollout'")
     pi = as_policy_matrix(mdp, policy)
-    rng = np.random.default_rng(rng)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    gen = np.random.default_rng(rng)
+    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=gen)
     mu = start_distribution(mdp, initial_state_dist)
     n_s, n_a = mdp.n_states, mdp.n_actions
     gamma = mdp.discount
@@ -609,7 +700,7 @@ def value_variance_decomposition(
         horizon = int(horizon)
         if horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon}")
-        visits = _discounted_visits(mdp, pi, mu, n_rollouts, horizon, rng)
+        visits = _discounted_visits(mdp, pi, mu, n_rollouts, horizon, gen)
         returns = np.asarray(visits @ draws.reshape(draws.shape[0], -1).T)  # (rollouts, n)
         ret_var = returns.var(axis=0, ddof=1)
         attrs.update(n_rollouts=n_rollouts, horizon=horizon)
@@ -677,7 +768,7 @@ def _discounted_visits(
 
 # ---------------------------------------------------------------------- posterior predictive
 def action_match_rate(
-    idata: Any,
+    idata: InferenceData,
     mdp: TabularMDP,
     demonstrations: Demonstrations | None = None,
     *,
@@ -696,9 +787,11 @@ def action_match_rate(
         ``demonstrations`` is given, ``observed_data[var_name]`` and
         ``constant_data["states"]`` (dim ``step``).
     mdp : TabularMDP
+        The MDP.
     demonstrations : Demonstrations, optional
         The demonstrated states and actions (they take precedence over ``idata``'s).
     var_name : str
+        The observed variable.
 
     Returns
     -------

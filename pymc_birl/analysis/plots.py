@@ -9,22 +9,29 @@ new ones) and returns ``(fig, ax)``.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 from matplotlib import colors as mcolors
 from matplotlib import patheffects
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrow, Rectangle
+from numpy.typing import ArrayLike
 
 from pymc_birl.analysis._checks import check_mdp
 from pymc_birl.analysis.metrics import action_match_rate
 from pymc_birl.analysis.policy import optimal_action_probabilities
-from pymc_birl.analysis.posterior import reward_draws
+from pymc_birl.analysis.posterior import Posterior, reward_draws
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.mdp.planning import as_policy_matrix
+
+if TYPE_CHECKING:  # arviz is slow to import, and only the hints need it here
+    from arviz import InferenceData
 
 __all__ = ["plot_reward_map", "plot_policy", "plot_action_match", "plot_cvar_tradeoff"]
 
@@ -77,7 +84,10 @@ def _image(values: np.ndarray, rows, cols, shape) -> np.ndarray:
     return img
 
 
-def _new_axes(ax: Any, n: int, figsize: tuple[float, float]):
+def _new_axes(
+    ax: Axes | Sequence[Axes] | np.ndarray | None, n: int, figsize: tuple[float, float]
+) -> tuple[Any, Any]:
+    """The figure and the axes to draw on: one Axes for ``n == 1``, else an array of ``n``."""
     if ax is None:
         fig, axes = plt.subplots(1, n, figsize=figsize, squeeze=False, layout="constrained")
         axes = axes[0]
@@ -89,7 +99,8 @@ def _new_axes(ax: Any, n: int, figsize: tuple[float, float]):
         return axes[0].figure, axes
     if isinstance(ax, np.ndarray | list | tuple):
         raise ValueError("ax must be a single matplotlib Axes")
-    return ax.figure, ax
+    # not a list, tuple or array: one Axes (duck-typed, as matplotlib itself does)
+    return cast(Axes, ax).figure, ax
 
 
 def _draw_cells(ax, img: np.ndarray, *, cmap, vmin: float, vmax: float, wall_mask: np.ndarray):
@@ -193,7 +204,7 @@ def _hdi_width(draws: np.ndarray, prob: float) -> np.ndarray:
 
 # ---------------------------------------------------------------------- reward map
 def plot_reward_map(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
     *,
     demonstrations: Demonstrations | None = None,
@@ -203,8 +214,8 @@ def plot_reward_map(
     annotate: bool | None = None,
     cmap: str = "viridis",
     uncertainty_cmap: str = "magma",
-    ax: Any = None,
-):
+    ax: Sequence[Axes] | np.ndarray | None = None,
+) -> tuple[Figure, np.ndarray]:
     """Posterior mean reward and its uncertainty on the grid, side by side.
 
     Parameters
@@ -221,17 +232,22 @@ def plot_reward_map(
         Right panel: the posterior standard deviation, or the width of the ``hdi_prob``
         highest-density interval.
     hdi_prob : float
+        The probability mass of the interval for ``uncertainty="hdi"``.
     var_name : str
+        The posterior variable holding the reward.
     annotate : bool, optional
         Write the value in every cell (default: when there are at most 64 states).
     cmap, uncertainty_cmap : str
         Colour maps of the two panels. Each panel's colour limits are its data's min and max.
     ax : sequence of two Axes, optional
+        Where to draw (default: a new figure).
 
     Returns
     -------
     fig : matplotlib Figure
+        The figure of the axes.
     axes : ndarray of two Axes
+        The mean and the uncertainty panel.
 
     Examples
     --------
@@ -309,7 +325,7 @@ def _draw_demonstrations(ax, demos: Demonstrations, mdp, rows, cols) -> None:
 
 
 # ---------------------------------------------------------------------- policy arrows
-def _is_policy(obj: Any, mdp: TabularMDP) -> bool:
+def _is_policy(obj: object, mdp: TabularMDP) -> bool:
     if isinstance(obj, xr.DataArray):
         return set(obj.dims) == {"state", "action"}
     if isinstance(obj, np.ndarray | list | tuple):
@@ -321,17 +337,17 @@ def _is_policy(obj: Any, mdp: TabularMDP) -> bool:
 
 
 def plot_policy(
-    policy_or_posterior: Any,
+    policy_or_posterior: Posterior,
     mdp: TabularMDP,
     *,
-    background: Any = None,
+    background: ArrayLike | None = None,
     min_prob: float = 0.02,
     color: str = "C3",
     cmap: str = "viridis",
     var_name: str = "reward",
     max_draws: int | None = None,
-    ax: Any = None,
-):
+    ax: Axes | None = None,
+) -> tuple[Figure, Axes]:
     """Arrows for the action probabilities of a policy, or of optimality under the posterior.
 
     In every cell, one arrow per action with probability above ``min_prob``, pointing the
@@ -365,10 +381,12 @@ def plot_policy(
     var_name, max_draws
         For a posterior; see :func:`pymc_birl.analysis.posterior.reward_draws`.
     ax : Axes, optional
+        Where to draw (default: a new figure).
 
     Returns
     -------
     fig, ax
+        The figure and the axes drawn on.
 
     Examples
     --------
@@ -457,15 +475,15 @@ def plot_policy(
 
 # ---------------------------------------------------------------------- predictive checks
 def plot_action_match(
-    idata: Any,
+    idata: InferenceData,
     mdp: TabularMDP,
     demonstrations: Demonstrations | None = None,
     *,
     var_name: str = "actions",
     annotate: bool | None = None,
     cmap: str = "RdYlGn",
-    ax: Any = None,
-):
+    ax: Axes | None = None,
+) -> tuple[Figure, Axes]:
     """Per-state rate at which posterior-predictive actions match the demonstrated ones.
 
     See :func:`pymc_birl.analysis.metrics.action_match_rate`. The colour scale is fixed to
@@ -480,14 +498,18 @@ def plot_action_match(
     demonstrations : Demonstrations, optional
         Default: ``idata.observed_data`` and ``idata.constant_data["states"]``.
     var_name : str
+        The observed variable.
     annotate : bool, optional
         Write the rate and the number of steps in each cell (default: at most 64 states).
     cmap : str
+        Colour map of the rates.
     ax : Axes, optional
+        Where to draw (default: a new figure).
 
     Returns
     -------
     fig, ax
+        The figure and the axes drawn on.
     """
     rows, cols, shape = _grid(mdp, "plot_action_match")
     rate = action_match_rate(idata, mdp, demonstrations, var_name=var_name)
@@ -519,8 +541,8 @@ def plot_cvar_tradeoff(
     *,
     annotate: bool = True,
     color: str = "C0",
-    ax: Any = None,
-):
+    ax: Axes | None = None,
+) -> tuple[Figure, Axes]:
     """The expected value against the CVaR of the BROIL policies over ``lam``.
 
     Parameters
@@ -530,11 +552,14 @@ def plot_cvar_tradeoff(
     annotate : bool
         Label each point with its ``lam``.
     color : str
+        Colour of the line and the points.
     ax : Axes, optional
+        Where to draw (default: a new figure).
 
     Returns
     -------
     fig, ax
+        The figure and the axes drawn on.
     """
     if not isinstance(tradeoff, xr.Dataset) or not {"cvar", "expected_value"} <= set(
         tradeoff.data_vars

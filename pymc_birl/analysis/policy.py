@@ -19,15 +19,17 @@ import logging
 import time
 import warnings
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import scipy.sparse as sp
 import xarray as xr
+from numpy.typing import ArrayLike
 from scipy.optimize import OptimizeWarning, linprog
 
 from pymc_birl.analysis._checks import check_alpha, check_mdp
 from pymc_birl.analysis.posterior import (
+    Posterior,
     cvar_of_values,
     policy_dataarray,
     policy_values,
@@ -63,11 +65,11 @@ def _optimal_policy(mdp: TabularMDP, reward: np.ndarray) -> tuple[np.ndarray, np
 
 
 def mean_reward_policy(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
     *,
     var_name: str = "reward",
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
 ) -> xr.DataArray:
     """The optimal policy for the posterior-mean reward (the notes' "practical shortcut").
 
@@ -91,6 +93,7 @@ def mean_reward_policy(
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
     mdp : TabularMDP
+        The MDP to act in.
     var_name : str
         The posterior variable holding the reward (or feature weights).
     initial_state_dist : array_like (S,), optional
@@ -129,13 +132,13 @@ def mean_reward_policy(
 
 
 def bayes_optimal_policy(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
     *,
     var_name: str = "reward",
     max_draws: int | None = None,
     rng: np.random.Generator | int | None = None,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
 ) -> xr.DataArray:
     """``argmax_pi E_R[mu @ V^pi_R]`` over all stochastic policies, exactly (tabular MDPs).
 
@@ -150,7 +153,9 @@ def bayes_optimal_policy(
     Parameters
     ----------
     posterior : InferenceData, Dataset, DataArray or array_like
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
     mdp : TabularMDP
+        The MDP to act in.
     var_name, max_draws, rng
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
     initial_state_dist : array_like (S,), optional
@@ -191,7 +196,7 @@ def bayes_optimal_policy(
 
 
 def optimal_action_probabilities(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
     *,
     var_name: str = "reward",
@@ -204,6 +209,17 @@ def optimal_action_probabilities(
     For every draw the MDP is solved (policy iteration, warm-started from the previous draw)
     and each state's optimal action gets one vote; actions whose ``Q*`` is within
     ``tie_tol * max(1, |Q*|)`` of the best split the vote equally.
+
+    Parameters
+    ----------
+    posterior : InferenceData, Dataset, DataArray or array_like
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
+    mdp : TabularMDP
+        The MDP to act in.
+    var_name, max_draws, rng
+        See :func:`pymc_birl.analysis.posterior.reward_draws`.
+    tie_tol : float
+        Relative margin within which actions count as tied.
 
     Returns
     -------
@@ -294,7 +310,7 @@ class _CVaRProblem:
         active: np.ndarray | None,
         lazy: bool,
         method: str,
-        options: dict | None,
+        options: dict[str, Any] | None,
     ) -> _CVaRSolution:
         t_build = self.build_time
         n = self.n
@@ -372,7 +388,7 @@ class _CVaRProblem:
             method=method,
         )
 
-    def _lp(self, alpha: float, lam: float, active: np.ndarray):
+    def _lp(self, alpha: float, lam: float, active: np.ndarray) -> tuple[Any, ...]:
         n, n_s, n_u, n_d = self.n, self.n_s, self.n_u, self.n_d
         k = active.size
         n_cols = n_u + n_d + (1 + k if k else 0)
@@ -392,7 +408,7 @@ class _CVaRProblem:
             eq_blocks = [sp.hstack([self.flow, sp.csr_matrix((n_s, n_cols - n_u))])]
             b_eq = self.mu
         a_eq = sp.vstack(eq_blocks, format="csr")
-        bounds = [(0.0, None)] * (n_u + n_d)
+        bounds: list[tuple[float | None, float | None]] = [(0.0, None)] * (n_u + n_d)
         if not k:
             return c, None, None, a_eq, b_eq, bounds
         c[n_u + n_d] = -(1.0 - lam)
@@ -413,21 +429,21 @@ def _policy_from_occupancy(u: np.ndarray) -> np.ndarray:
     return pi
 
 
-def _check_lam(lam: Any) -> float:
+def _check_lam(lam: float) -> float:
     try:
-        lam = float(lam)
+        value = float(lam)
     except (TypeError, ValueError):
         raise TypeError(f"lam must be a float in [0, 1], got {lam!r}") from None
-    if not 0.0 <= lam <= 1.0:
-        raise ValueError(f"lam must lie in [0, 1], got {lam}")
-    return lam
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"lam must lie in [0, 1], got {value}")
+    return value
 
 
-def _check_method(method: str) -> str:
+def _check_method(method: str) -> LPMethod:
     allowed = ("auto", "highs", "highs-ds", "highs-ipm")
     if method not in allowed:
         raise ValueError(f"method must be one of {allowed}, got {method!r}")
-    return method
+    return cast(LPMethod, method)
 
 
 def _initial_active(problem: _CVaRProblem, alpha: float) -> np.ndarray:
@@ -449,7 +465,7 @@ def _initial_active(problem: _CVaRProblem, alpha: float) -> np.ndarray:
     return np.sort(np.argsort(y, kind="stable")[:size])
 
 
-def _solution_attrs(sol: _CVaRSolution, alpha: float, lam: float, n: int) -> dict:
+def _solution_attrs(sol: _CVaRSolution, alpha: float, lam: float, n: int) -> dict[str, Any]:
     expected = float(sol.values.mean())
     cvar = cvar_of_values(sol.values, alpha)
     return {
@@ -470,7 +486,7 @@ def _solution_attrs(sol: _CVaRSolution, alpha: float, lam: float, n: int) -> dic
 
 
 def cvar_policy(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
     *,
     alpha: float,
@@ -478,10 +494,10 @@ def cvar_policy(
     var_name: str = "reward",
     max_draws: int | None = None,
     rng: np.random.Generator | int | None = None,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
     lazy_constraints: bool = True,
     method: LPMethod = "auto",
-    options: dict | None = None,
+    options: dict[str, Any] | None = None,
 ) -> xr.DataArray:
     """The BROIL policy: maximise ``lam * E[V^pi] + (1 - lam) * CVaR_alpha[V^pi]``.
 
@@ -511,6 +527,7 @@ def cvar_policy(
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
     mdp : TabularMDP
+        The MDP to act in.
     alpha : float
         Risk level in ``[0, 1)``.
     lam : float
@@ -578,18 +595,18 @@ def cvar_policy(
 
 
 def cvar_tradeoff(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
     *,
     alpha: float,
-    lams: Any = None,
+    lams: ArrayLike | None = None,
     var_name: str = "reward",
     max_draws: int | None = None,
     rng: np.random.Generator | int | None = None,
-    initial_state_dist: Any = None,
+    initial_state_dist: ArrayLike | None = None,
     lazy_constraints: bool = True,
     method: LPMethod = "auto",
-    options: dict | None = None,
+    options: dict[str, Any] | None = None,
 ) -> xr.Dataset:
     """The expected-value / CVaR trade-off of :func:`cvar_policy` over ``lam``.
 
@@ -623,16 +640,16 @@ def cvar_tradeoff(
     mdp = check_mdp(mdp)
     alpha = check_alpha(alpha)
     method = _check_method(method)
-    lams = np.linspace(0.0, 1.0, 11) if lams is None else np.asarray(lams, dtype=float).ravel()
-    if lams.size == 0:
+    grid = np.linspace(0.0, 1.0, 11) if lams is None else np.asarray(lams, dtype=float).ravel()
+    if grid.size == 0:
         raise ValueError("lams must not be empty")
-    lams = np.array([_check_lam(v) for v in lams])
+    grid = np.array([_check_lam(v) for v in grid])
     draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
     mu = start_distribution(mdp, initial_state_dist)
     problem = _CVaRProblem(draws, mdp, mu)
     active = _initial_active(problem, alpha) if lazy_constraints else None
     rows = []
-    for lam in lams:
+    for lam in grid:
         sol = problem.solve(
             alpha,
             float(lam),
@@ -653,6 +670,6 @@ def cvar_tradeoff(
             "solve_time": ("lam", [a["solve_time"] for _, a in rows]),
             "policy": (("lam", "state", "action"), np.stack([s.policy for s, _ in rows])),
         },
-        coords={"lam": lams, "state": coords["state"], "action": coords["action"]},
+        coords={"lam": grid, "state": coords["state"], "action": coords["action"]},
         attrs={"alpha": alpha, "n_draws": int(draws.shape[0])},
     )

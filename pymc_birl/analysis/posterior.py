@@ -11,16 +11,22 @@ xarray objects whose ``state`` and ``action`` coordinates come from
 from __future__ import annotations
 
 import logging
-from typing import Any
+from collections.abc import Hashable, Mapping
+from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 import xarray as xr
+from numpy.typing import ArrayLike
 
 from pymc_birl.analysis._checks import check_alpha, check_mdp
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp.planning import state_action_occupancy
 
+if TYPE_CHECKING:  # arviz is slow to import, and only the hints need it here
+    from arviz import InferenceData
+
 __all__ = [
+    "Posterior",
     "reward_draws",
     "posterior_mean_reward",
     "policy_dataarray",
@@ -32,12 +38,15 @@ __all__ = [
 
 _log = logging.getLogger("pymc_birl")
 
+#: What every analysis function accepts as a posterior (see :func:`reward_draws`).
+Posterior: TypeAlias = "InferenceData | xr.Dataset | xr.DataArray | ArrayLike"
+
 _SAMPLE_DIMS = ("chain", "draw", "sample")
 _REWARD_DIMS = ("state", "action", "feature")
 
 
 # ---------------------------------------------------------------------- reward draws
-def _posterior_dataarray(posterior: Any, var_name: str) -> xr.DataArray | np.ndarray:
+def _posterior_dataarray(posterior: Posterior, var_name: str) -> xr.DataArray | np.ndarray:
     """The draws of ``var_name`` as a DataArray (or the array itself for numpy input)."""
     if isinstance(posterior, xr.DataArray):
         return posterior
@@ -54,7 +63,7 @@ def _posterior_dataarray(posterior: Any, var_name: str) -> xr.DataArray | np.nda
             raise ValueError(
                 f"posterior: the InferenceData has no 'posterior' group (groups: {groups()})"
             )
-        return _posterior_dataarray(posterior.posterior, var_name)
+        return _posterior_dataarray(cast(Any, posterior).posterior, var_name)
     if isinstance(posterior, np.ndarray | list | tuple):
         try:
             return np.asarray(posterior, dtype=float)
@@ -68,7 +77,7 @@ def _posterior_dataarray(posterior: Any, var_name: str) -> xr.DataArray | np.nda
 
 def _flatten_dataarray(da: xr.DataArray) -> tuple[np.ndarray, tuple[str, ...] | None]:
     """Stack the sample dims of ``da`` into one leading axis; return the reward dims too."""
-    sample = [d for d in da.dims if d in _SAMPLE_DIMS]
+    sample: list[Hashable] = [d for d in da.dims if d in _SAMPLE_DIMS]
     if not sample:
         if da.ndim < 2:
             raise ValueError(
@@ -76,17 +85,20 @@ def _flatten_dataarray(da: xr.DataArray) -> tuple[np.ndarray, tuple[str, ...] | 
                 f"{da.dims}"
             )
         sample = [da.dims[0]]
-    rest = [d for d in da.dims if d not in sample]
+    rest: list[Hashable] = [d for d in da.dims if d not in sample]
     named = all(d in _REWARD_DIMS for d in rest)
     if named:
-        order = [d for d in _REWARD_DIMS if d in rest]
-        rest = order
+        rest = [d for d in _REWARD_DIMS if d in rest]
     values = np.asarray(da.transpose(*sample, *rest).values, dtype=float)
     n = int(np.prod([da.sizes[d] for d in sample]))
-    return values.reshape(n, *values.shape[len(sample) :]), tuple(rest) if named else None
+    # named: every dim in rest is one of the strings in _REWARD_DIMS
+    reward_dims = tuple(str(d) for d in rest) if named else None
+    return values.reshape(n, *values.shape[len(sample) :]), reward_dims
 
 
-def _thin_index(n: int, max_draws: int | None, rng: Any) -> np.ndarray | None:
+def _thin_index(
+    n: int, max_draws: int | None, rng: np.random.Generator | int | None
+) -> np.ndarray | None:
     if max_draws is None:
         return None
     if isinstance(max_draws, bool) or not isinstance(max_draws, int | np.integer):
@@ -97,12 +109,12 @@ def _thin_index(n: int, max_draws: int | None, rng: Any) -> np.ndarray | None:
         return None
     if rng is None:
         return np.unique(np.round(np.linspace(0, n - 1, int(max_draws))).astype(np.int64))
-    rng = np.random.default_rng(rng)
-    return np.sort(rng.choice(n, size=int(max_draws), replace=False))
+    gen = np.random.default_rng(rng)
+    return np.sort(gen.choice(n, size=int(max_draws), replace=False))
 
 
 def reward_draws(
-    posterior: Any,
+    posterior: Posterior,
     mdp: TabularMDP,
     *,
     var_name: str = "reward",
@@ -124,6 +136,7 @@ def reward_draws(
         :func:`pymc_birl.mdp.planning.reward_matrix` reads a single reward: a length that equals
         ``S`` is a state reward even when ``F == S``.
     mdp : TabularMDP
+        The MDP the rewards belong to.
     var_name : str
         Name of the reward variable in the posterior.
     max_draws : int, optional
@@ -173,7 +186,9 @@ def reward_draws(
     return out
 
 
-def _to_state_action(values: np.ndarray, dims: tuple[str, ...] | None, mdp: TabularMDP):
+def _to_state_action(
+    values: np.ndarray, dims: tuple[str, ...] | None, mdp: TabularMDP
+) -> np.ndarray:
     n_s, n_a = mdp.n_states, mdp.n_actions
     event = values.shape[1:]
     is_feature = dims == ("feature",) or (
@@ -209,11 +224,25 @@ def _to_state_action(values: np.ndarray, dims: tuple[str, ...] | None, mdp: Tabu
 
 
 def posterior_mean_reward(
-    posterior: Any, mdp: TabularMDP, *, var_name: str = "reward"
+    posterior: Posterior, mdp: TabularMDP, *, var_name: str = "reward"
 ) -> np.ndarray:
     """The posterior mean of the state-action reward, shape ``(S, A)``.
 
     For feature weights this is ``feature_matrix @ E[w]``, the same thing by linearity.
+
+    Parameters
+    ----------
+    posterior : InferenceData, Dataset, DataArray or array_like
+        See :func:`reward_draws`.
+    mdp : TabularMDP
+        The MDP the rewards belong to.
+    var_name : str
+        Name of the reward variable in the posterior.
+
+    Returns
+    -------
+    ndarray, shape (S, A)
+        The mean over all draws.
 
     Examples
     --------
@@ -228,9 +257,30 @@ def posterior_mean_reward(
 
 # ---------------------------------------------------------------------- policies and xarray
 def policy_dataarray(
-    probs: np.ndarray, mdp: TabularMDP, *, name: str = "policy", attrs: dict | None = None
+    probs: ArrayLike,
+    mdp: TabularMDP,
+    *,
+    name: str = "policy",
+    attrs: Mapping[str, Any] | None = None,
 ) -> xr.DataArray:
-    """Wrap ``(S, A)`` action probabilities as a DataArray with dims ``("state", "action")``."""
+    """Wrap ``(S, A)`` action probabilities as a DataArray with dims ``("state", "action")``.
+
+    Parameters
+    ----------
+    probs : array_like, shape (S, A)
+        ``pi(a | s)``.
+    mdp : TabularMDP
+        Gives the ``state`` and ``action`` coordinates.
+    name : str
+        The DataArray's name.
+    attrs : mapping, optional
+        The DataArray's ``attrs`` (copied).
+
+    Returns
+    -------
+    xarray.DataArray
+        Float, dims ``("state", "action")``.
+    """
     coords = mdp.coords()
     return xr.DataArray(
         np.asarray(probs, dtype=float),
@@ -242,9 +292,26 @@ def policy_dataarray(
 
 
 def state_dataarray(
-    values: np.ndarray, mdp: TabularMDP, *, name: str, attrs: dict | None = None
+    values: ArrayLike, mdp: TabularMDP, *, name: str, attrs: Mapping[str, Any] | None = None
 ) -> xr.DataArray:
-    """Wrap an ``(S,)`` array as a DataArray with dim ``state``."""
+    """Wrap an ``(S,)`` array as a DataArray with dim ``state``.
+
+    Parameters
+    ----------
+    values : array_like, shape (S,)
+        A value per state.
+    mdp : TabularMDP
+        Gives the ``state`` coordinate.
+    name : str
+        The DataArray's name.
+    attrs : mapping, optional
+        The DataArray's ``attrs`` (copied).
+
+    Returns
+    -------
+    xarray.DataArray
+        Float, dim ``state``.
+    """
     return xr.DataArray(
         np.asarray(values, dtype=float),
         dims=("state",),
@@ -254,8 +321,21 @@ def state_dataarray(
     )
 
 
-def start_distribution(mdp: TabularMDP, initial_state_dist: Any = None) -> np.ndarray:
-    """``initial_state_dist`` checked against ``mdp``, or the MDP's own start distribution."""
+def start_distribution(mdp: TabularMDP, initial_state_dist: ArrayLike | None = None) -> np.ndarray:
+    """``initial_state_dist`` checked against ``mdp``, or the MDP's own start distribution.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP.
+    initial_state_dist : array_like, shape (S,), optional
+        A start distribution: non-negative, summing to one.
+
+    Returns
+    -------
+    ndarray, shape (S,)
+        ``initial_state_dist`` as floats, or ``mdp.initial_state_dist``.
+    """
     if initial_state_dist is None:
         return np.asarray(mdp.initial_state_dist, dtype=float)
     mu = np.asarray(initial_state_dist, dtype=float)
@@ -267,19 +347,48 @@ def start_distribution(mdp: TabularMDP, initial_state_dist: Any = None) -> np.nd
 
 
 # ---------------------------------------------------------------------- values over draws
-def policy_values(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray):
-    """``mu @ V^pi_{R_k}`` for every draw ``R_k`` of ``draws`` (n, S, A): one linear solve."""
+def policy_values(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """``mu @ V^pi_{R_k}`` for every draw ``R_k`` of ``draws`` (n, S, A): one linear solve.
+
+    Parameters
+    ----------
+    draws : ndarray, shape (n, S, A)
+        State-action reward draws (as from :func:`reward_draws`).
+    mdp : TabularMDP
+        The MDP.
+    pi : ndarray, shape (S, A)
+        The policy's action probabilities.
+    mu : ndarray, shape (S,)
+        The start distribution.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The policy's expected discounted return under each draw.
+    """
     u = state_action_occupancy(mdp, pi, initial_state_dist=mu)
     return draws.reshape(draws.shape[0], -1) @ u.ravel()
 
 
-def cvar_of_values(values: Any, alpha: float) -> float:
+def cvar_of_values(values: ArrayLike, alpha: float) -> float:
     """``CVaR_alpha`` of equally weighted values: the mean of their worst ``1 - alpha`` fraction.
 
     ``CVaR_alpha[X] = max_sigma (sigma - E[(sigma - X)_+] / (1 - alpha))``, which for ``n``
     equally likely values is the mean of the ``m = (1 - alpha) n`` smallest, the last one
     counted with its fractional weight when ``m`` is not an integer. ``alpha = 0`` gives the
     mean, ``alpha -> 1`` the minimum.
+
+    Parameters
+    ----------
+    values : array_like
+        The values, flattened.
+    alpha : float
+        Risk level in ``[0, 1)``.
+
+    Returns
+    -------
+    float
+        ``CVaR_alpha`` of ``values``.
 
     Examples
     --------
