@@ -44,7 +44,7 @@ class BIRL:
     mdp : TabularMDP
     demonstrations : Demonstrations
     **model_options
-        Options of :func:`pymc_birl.build_birl_model` (``reward``, ``prior``,
+        Options of :func:`pymc_birl.build_birl_model` (``reward_kind``, ``prior``,
         ``prior_scale``, ``beta``, ``bellman``, ``identification``, ``reference_state``,
         ``deterministics``, ``parametrization``). Unknown names raise with the valid list.
 

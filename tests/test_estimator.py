@@ -83,6 +83,9 @@ def test_unknown_options_list_the_valid_ones(problem):
     mdp, demos = problem
     with pytest.raises(TypeError, match=r"unknown model option\(s\) \['prior_sd'\]; valid"):
         BIRL(mdp, demos, prior_sd=1.0)
+    # the kind of reward is reward_kind: reward means an array of reward values
+    with pytest.raises(TypeError, match=r"\['reward'\]; valid options are \['reward_kind'"):
+        BIRL(mdp, demos, reward="state")
     birl = BIRL(mdp, demos)
     with pytest.raises(ValueError, match="unknown method 'hmc'; valid methods"):
         birl.fit(method="hmc")

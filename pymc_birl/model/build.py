@@ -40,7 +40,7 @@ def _make_prior(name: str, prior: str, scale: float, dims: tuple[str, ...], **kw
     return pm.Uniform(name, lower=-scale, upper=scale, dims=dims, **kw)
 
 
-def _check_options(mdp, demonstrations, reward, prior, prior_scale, bellman, identification):
+def _check_options(mdp, demonstrations, reward_kind, prior, prior_scale, bellman, identification):
     if not isinstance(mdp, TabularMDP):
         raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
     if not isinstance(demonstrations, Demonstrations):
@@ -51,10 +51,10 @@ def _check_options(mdp, demonstrations, reward, prior, prior_scale, bellman, ide
     if demonstrations.n_steps == 0:
         raise ValueError("demonstrations is empty")
     demonstrations.validate(mdp)
-    if reward not in REWARD_KINDS:
-        raise ValueError(f"reward must be one of {REWARD_KINDS}, got {reward!r}")
-    if reward == "feature" and mdp.feature_matrix is None:
-        raise ValueError("reward='feature' needs an MDP with a feature_matrix")
+    if reward_kind not in REWARD_KINDS:
+        raise ValueError(f"reward_kind must be one of {REWARD_KINDS}, got {reward_kind!r}")
+    if reward_kind == "feature" and mdp.feature_matrix is None:
+        raise ValueError("reward_kind='feature' needs an MDP with a feature_matrix")
     if not callable(prior) and prior not in PRIORS:
         raise ValueError(f"prior must be one of {PRIORS} or a callable, got {prior!r}")
     if not (np.isfinite(prior_scale) and prior_scale > 0):
@@ -63,7 +63,7 @@ def _check_options(mdp, demonstrations, reward, prior, prior_scale, bellman, ide
         raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
     if identification not in IDENTIFICATIONS:
         raise ValueError(f"identification must be one of {IDENTIFICATIONS}, got {identification!r}")
-    if identification is not None and reward == "feature":
+    if identification is not None and reward_kind == "feature":
         raise ValueError(
             "identification applies to state and state_action rewards; a feature reward is "
             "shift-identified unless its features contain a constant"
@@ -101,14 +101,13 @@ def _make_reward(
     reference_state: int,
 ):
     dims = _reward_dims(kind)
-    n = {"state": mdp.n_states, "state_action": mdp.n_states * mdp.n_actions}.get(
-        kind, mdp.n_features
-    )
-    shape = {
+    # _check_options has made sure that a feature reward comes with features
+    shape: tuple[int, ...] = {
         "state": (mdp.n_states,),
         "state_action": (mdp.n_states, mdp.n_actions),
-        "feature": (mdp.n_features,),
+        "feature": (int(mdp.n_features or 0),),
     }[kind]
+    n = int(np.prod(shape))
     if identification is None:
         if callable(prior):
             rv = prior("reward", dims)
@@ -152,7 +151,7 @@ def build_birl_model(
     mdp: TabularMDP,
     demonstrations: Demonstrations,
     *,
-    reward: Literal["state", "state_action", "feature"] = "state",
+    reward_kind: Literal["state", "state_action", "feature"] = "state",
     prior: str | Callable[[str, tuple[str, ...]], Any] = "normal",
     prior_scale: float = 1.0,
     beta: Any = 1.0,
@@ -171,9 +170,11 @@ def build_birl_model(
     ----------
     mdp : TabularMDP
     demonstrations : Demonstrations
-    reward : {"state", "state_action", "feature"}
-        The free variable ``reward`` has dims ``("state",)``, ``("state", "action")`` or
-        ``("feature",)`` (then the reward is ``mdp.feature_matrix @ reward``).
+    reward_kind : {"state", "state_action", "feature"}
+        What the reward is a function of: the free variable ``reward`` has dims
+        ``("state",)``, ``("state", "action")`` or ``("feature",)`` (then the reward is
+        ``mdp.feature_matrix @ reward``). Named apart from ``reward``, which everywhere in
+        the package is an array of reward values.
     prior : {"normal", "laplace", "uniform"} or callable
         ``"normal"``: ``N(0, prior_scale^2)``, the ridge analogue (its MAP is L2-regularised
         IRL). ``"laplace"``: ``Laplace(0, prior_scale)``, the lasso analogue, whose MAP
@@ -243,12 +244,12 @@ def build_birl_model(
     >>> int(np.argmax(map_estimate["reward"]))
     8
     """
-    _check_options(mdp, demonstrations, reward, prior, prior_scale, bellman, identification)
+    _check_options(mdp, demonstrations, reward_kind, prior, prior_scale, bellman, identification)
     if parametrization not in ("reward", "value"):
         raise ValueError(f"parametrization must be 'reward' or 'value', got {parametrization!r}")
     if parametrization == "value":
-        if reward == "feature":
-            raise ValueError("parametrization='value' needs reward='state' or 'state_action'")
+        if reward_kind == "feature":
+            raise ValueError("parametrization='value' needs reward_kind='state' or 'state_action'")
         if callable(prior):
             raise ValueError("parametrization='value' needs a built-in prior name")
         if identification is not None:
@@ -257,21 +258,24 @@ def build_birl_model(
     if unknown:
         raise ValueError(f"deterministics must be among {_DETERMINISTICS}, got {sorted(unknown)}")
     coords: dict[str, Any] = {**mdp.coords(), **demonstrations.coords()}
-    if reward != "feature":
+    if reward_kind != "feature":
         coords.pop("feature", None)
     with pm.Model(coords=coords) as model:
         beta_var = _make_beta(model, beta)
         states = pm.Data("states", demonstrations.states, dims="step")
         pm.Data("trajectory", demonstrations.trajectory, dims="step")
         if parametrization == "value":
-            q = _value_parametrized_q(mdp, reward, prior, float(prior_scale), bellman, beta_var)
+            q = _value_parametrized_q(
+                mdp, reward_kind, prior, float(prior_scale), bellman, beta_var
+            )
         else:
             reward_var = _make_reward(
-                mdp, reward, prior, float(prior_scale), identification, int(reference_state)
+                mdp, reward_kind, prior, float(prior_scale), identification, int(reference_state)
             )
-            if reward == "feature":
+            if reward_kind == "feature":
+                features = np.asarray(mdp.feature_matrix)  # present: checked above
                 reward_var = pt.tensordot(
-                    pt.as_tensor_variable(mdp.feature_matrix), reward_var, axes=[[-1], [0]]
+                    pt.as_tensor_variable(features), reward_var, axes=[[-1], [0]]
                 )
             q = q_star(
                 reward_var, mdp, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0
@@ -307,10 +311,10 @@ def _greedy_one_hot(x):
     return pytensor.gradient.disconnected_grad(best / best.sum(axis=1, keepdims=True))
 
 
-def _value_parametrized_q(mdp, reward, prior, prior_scale, bellman, beta_var):
+def _value_parametrized_q(mdp, reward_kind, prior, prior_scale, bellman, beta_var):
     """Free values, the reward read back from the Bellman equation, prior and Jacobian."""
     gamma = mdp.discount
-    if reward == "state":
+    if reward_kind == "state":
         values = pm.Flat("value", dims="state")
         nxt = gamma * expected_next_values(values, mdp)
         if bellman == "soft":

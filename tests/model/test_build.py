@@ -169,7 +169,7 @@ def test_posterior_predictive_simulates_expert_actions(nuts_hard, tiny):
 def test_model_names_and_deterministics(tiny):
     mdp, demos = tiny
     model = build_birl_model(
-        mdp, demos, reward="state_action", deterministics=("q_values", "policy")
+        mdp, demos, reward_kind="state_action", deterministics=("q_values", "policy")
     )
     assert model.named_vars_to_dims["reward"] == ("state", "action")
     assert model.named_vars_to_dims["actions"] == ("step",)
@@ -242,7 +242,7 @@ def test_feature_reward(rng):
     demos = simulate_demonstrations(
         mdp, feats @ [1.0, -1.0], beta=3, n_trajectories=5, horizon=5, rng=0
     )
-    model = build_birl_model(mdp, demos, reward="feature", beta=3.0)
+    model = build_birl_model(mdp, demos, reward_kind="feature", beta=3.0)
     assert model.named_vars_to_dims["reward"] == ("feature",)
     with model:
         mp = pm.find_MAP(progressbar=False)
@@ -282,14 +282,14 @@ def test_bad_inputs(tiny):
         build_birl_model(mdp, Demonstrations([0], [2]))
     with pytest.raises(ValueError, match="beta must be a positive"):
         build_birl_model(mdp, demos, beta=-1.0)
-    with pytest.raises(ValueError, match="reward must be one of"):
-        build_birl_model(mdp, demos, reward="trajectory")
+    with pytest.raises(ValueError, match="reward_kind must be one of"):
+        build_birl_model(mdp, demos, reward_kind="trajectory")
     with pytest.raises(ValueError, match="prior must be one of"):
         build_birl_model(mdp, demos, prior="cauchy")
     with pytest.raises(ValueError, match=r"must return a reward of shape \(3,\)"):
         build_birl_model(mdp, demos, prior=lambda name, dims: pm.Normal(name, shape=4))
-    with pytest.raises(ValueError, match="reward='feature' needs"):
-        build_birl_model(mdp, demos, reward="feature")
+    with pytest.raises(ValueError, match="reward_kind='feature' needs"):
+        build_birl_model(mdp, demos, reward_kind="feature")
     with pytest.raises(ValueError, match="prior_scale must be"):
         build_birl_model(mdp, demos, prior_scale=0.0)
     with pytest.raises(ValueError, match="deterministics must be among"):

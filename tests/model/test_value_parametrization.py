@@ -59,7 +59,7 @@ def test_state_action_value_map_is_the_inverse_of_the_planner(rng):
     model = build_birl_model(
         mdp,
         Demonstrations([0], [1]),
-        reward="state_action",
+        reward_kind="state_action",
         beta=2.0,
         bellman="soft",
         parametrization="value",
