@@ -1,4 +1,4 @@
-"""Cooperative inverse reinforcement learning (CIRL): games, solvers and the papers' examples.
+"""Cooperative inverse reinforcement learning (CIRL): games, solvers and the papers' games.
 
 In a CIRL game (Hadfield-Menell, Dragan, Abbeel and Russell, NeurIPS 2016) the human H knows
 the reward parameter ``theta``, the robot R does not, and both receive the same reward. BIRL
@@ -17,9 +17,15 @@ is the robot's best response to a human who demonstrates as if the robot did not
 - :func:`dbe_policy`, :func:`robot_best_response`, :func:`human_best_response`,
   :func:`iterated_best_response`, :func:`apprenticeship_game`: best responses and the
   two-phase apprenticeship game.
-- :func:`paperclip_game` and friends: the supplement's paperclip-staple example.
-- :func:`run_teaching_experiment`: instructive demonstrations versus DBE in a gridworld.
+- :func:`paperclip_game`, :func:`paperclip_best_response_intervals`: the supplement's
+  paperclip-staple example.
+- :func:`teaching_world`, :func:`instructive_trajectory`, :func:`maxent_irl` and the
+  measures: instructive demonstrations versus DBE in a gridworld.
 - :func:`off_switch_delta` and friends: the off-switch game (IJCAI 2017).
+
+The scripts that reproduce the papers' figures and tables from these are
+``examples/cirl_paperclip.py``, ``examples/cirl_teaching.py`` and
+``examples/cirl_off_switch.py``.
 """
 
 from pymc_birl.cirl import off_switch
@@ -52,24 +58,17 @@ from pymc_birl.cirl.off_switch import (
     off_switch_delta_theorem2,
     off_switch_values,
     off_switch_values_samples,
-    plot_delta_noisy,
-    plot_delta_rational,
 )
 from pymc_birl.cirl.paperclip import (
     HUMAN_OPTIONS,
     ROBOT_OPTIONS,
-    PaperclipAnalysis,
-    PaperclipExact,
-    paperclip_analysis,
     paperclip_best_response_intervals,
-    paperclip_exact,
     paperclip_game,
 )
 from pymc_birl.cirl.pomdp import POMDP, POMDPSolution, pomdp_point_based, pomdp_value_iteration
 from pymc_birl.cirl.pruning import pointwise_dominance_filter, prune_vectors, upper_envelope
 from pymc_birl.cirl.reductions import check_human_policy, coordination_pomdp, robot_pomdp
 from pymc_birl.cirl.teaching import (
-    TeachingResult,
     TeachingWorld,
     deployment_regret,
     enumerate_feature_counts,
@@ -77,7 +76,6 @@ from pymc_birl.cirl.teaching import (
     maxent_irl,
     maxent_statistics,
     optimal_trajectory,
-    run_teaching_experiment,
     teaching_world,
     trajectory_kl,
 )
@@ -126,13 +124,8 @@ __all__ = [
     "ROBOT_OPTIONS",
     "paperclip_game",
     "paperclip_best_response_intervals",
-    "paperclip_exact",
-    "PaperclipExact",
-    "paperclip_analysis",
-    "PaperclipAnalysis",
     # teaching
     "TeachingWorld",
-    "TeachingResult",
     "teaching_world",
     "maxent_statistics",
     "optimal_trajectory",
@@ -141,7 +134,6 @@ __all__ = [
     "maxent_irl",
     "trajectory_kl",
     "deployment_regret",
-    "run_teaching_experiment",
     # off-switch
     "off_switch",
     "off_switch_delta",
@@ -152,6 +144,4 @@ __all__ = [
     "OffSwitchValues",
     "off_switch_values",
     "off_switch_values_samples",
-    "plot_delta_rational",
-    "plot_delta_noisy",
 ]

@@ -8,26 +8,18 @@ The robot's best response to a demonstration by expert (the human makes the most
 move, so ``(0, 2)`` when ``theta < 1/2`` and ``(2, 0)`` when ``theta > 1/2``) maps
 ``(0, 2) -> (0, 90)``, ``(1, 1) -> (50, 50)``, ``(2, 0) -> (90, 0)``; the human's best response
 to that robot makes ``(1, 1)`` for ``theta`` in ``[41/92, 51/92]``, which DBE never does.
-:func:`paperclip_exact` redoes the whole argument in exact rational arithmetic.
+``examples/cirl_paperclip.py`` reproduces the supplement's analysis, in exact rational
+arithmetic and with the general solvers of :mod:`pymc_birl.cirl`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from fractions import Fraction
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from pymc_birl.cirl.alpha import solve_exact
-from pymc_birl.cirl.best_response import (
-    GameTree,
-    dbe_policy,
-    human_best_response,
-    joint_value,
-    robot_best_response,
-)
 from pymc_birl.cirl.game import CIRLGame
 
 __all__ = [
@@ -35,10 +27,6 @@ __all__ = [
     "ROBOT_OPTIONS",
     "paperclip_game",
     "paperclip_best_response_intervals",
-    "paperclip_exact",
-    "PaperclipExact",
-    "paperclip_analysis",
-    "PaperclipAnalysis",
 ]
 
 #: The human's options ``(paperclips, staples)`` at ``t = 0``.
@@ -47,13 +35,13 @@ HUMAN_OPTIONS: tuple[tuple[int, int], ...] = ((0, 2), (1, 1), (2, 0))
 ROBOT_OPTIONS: tuple[tuple[int, int], ...] = ((0, 90), (50, 50), (90, 0))
 
 
-def _grid(theta_grid: Any) -> np.ndarray:
-    if np.ndim(theta_grid) == 0:
-        n = int(theta_grid)
-        if n < 1 or n != theta_grid:
+def _grid(theta_grid: int | ArrayLike) -> np.ndarray:
+    grid = np.asarray(theta_grid, dtype=float)
+    if grid.ndim == 0:
+        n = int(grid)
+        if n < 1 or n != grid:
             raise ValueError(f"theta_grid must be a positive int or an array, got {theta_grid!r}")
         return (np.arange(n) + 0.5) / n
-    grid = np.asarray([float(v) for v in theta_grid], dtype=float)
     if grid.ndim != 1 or grid.size < 1:
         raise ValueError("theta_grid must be a non-empty 1-D sequence")
     if np.any(grid < 0) or np.any(grid > 1):
@@ -61,7 +49,7 @@ def _grid(theta_grid: Any) -> np.ndarray:
     return grid
 
 
-def paperclip_game(theta_grid: Any = 92, *, prior: Any = None) -> CIRLGame:
+def paperclip_game(theta_grid: int | ArrayLike = 92, *, prior: ArrayLike | None = None) -> CIRLGame:
     """The paperclip-staple game on a grid of ``theta``.
 
     Parameters
@@ -168,158 +156,3 @@ def paperclip_best_response_intervals(
         best = [x for x in probes if a + b * x >= max(a2 + b2 * x for a2, b2 in lines)]
         out[h] = (min(best), max(best)) if best else None
     return out
-
-
-@dataclass
-class PaperclipExact:
-    """Exact results of :func:`paperclip_exact` (all :class:`~fractions.Fraction`)."""
-
-    thetas: list[Fraction]
-    dbe_choice: list[int]
-    robot_response: list[int]
-    posterior_means: list[Fraction | None]
-    human_choice: list[int]
-    intervals: dict[int, tuple[Fraction, Fraction] | None]
-    dbe_value: Fraction
-    best_response_value: Fraction
-
-
-def paperclip_exact(thetas: Sequence[Fraction | int | str] | int = 92) -> PaperclipExact:
-    """The DBE analysis of the paperclip game in exact rational arithmetic.
-
-    DBE: the human maximises her own move (ties: the lowest option). The robot's best
-    response to each observed option maximises the reward under the exact posterior mean of
-    ``theta`` (its reward is linear in ``theta``); an option DBE never produces leaves the
-    prior. The human then best-responds to that robot, per ``theta``.
-
-    Parameters
-    ----------
-    thetas : int or sequence of rationals
-        A uniform prior on these values, or ``n`` for the cell midpoints ``(2k + 1) / (2n)``.
-
-    Returns
-    -------
-    PaperclipExact
-
-    Examples
-    --------
-    >>> from pymc_birl.cirl import paperclip_exact
-    >>> ex = paperclip_exact(92)
-    >>> ex.robot_response, ex.dbe_value
-    ([0, 1, 2], Fraction(69, 1))
-    """
-    if isinstance(thetas, int):
-        grid = [Fraction(2 * k + 1, 2 * thetas) for k in range(thetas)]
-    else:
-        grid = [Fraction(v) for v in thetas]
-    if not grid:
-        raise ValueError("thetas must be non-empty")
-    n = len(grid)
-
-    def own(h: int, th: Fraction) -> Fraction:
-        p, q = HUMAN_OPTIONS[h]
-        return p * th + q * (1 - th)
-
-    def robot(r: int, th: Fraction) -> Fraction:
-        p, q = ROBOT_OPTIONS[r]
-        return p * th + q * (1 - th)
-
-    dbe = [max(range(3), key=lambda h, th=th: (own(h, th), -h)) for th in grid]
-    prior_mean = sum(grid, Fraction(0)) / n
-    means: list[Fraction | None] = []
-    response = []
-    for h in range(3):
-        sel = [th for th, c in zip(grid, dbe, strict=True) if c == h]
-        m = sum(sel, Fraction(0)) / len(sel) if sel else None
-        means.append(m)
-        use = prior_mean if m is None else m
-        response.append(max(range(3), key=lambda r, use=use: (robot(r, use), -r)))
-    human = [
-        max(range(3), key=lambda h, th=th: (own(h, th) + robot(response[h], th), -h)) for th in grid
-    ]
-    dbe_value = (
-        sum(
-            (own(c, th) + robot(response[c], th) for th, c in zip(grid, dbe, strict=True)),
-            Fraction(0),
-        )
-        / n
-    )
-    br_value = (
-        sum(
-            (own(c, th) + robot(response[c], th) for th, c in zip(grid, human, strict=True)),
-            Fraction(0),
-        )
-        / n
-    )
-    return PaperclipExact(
-        grid,
-        dbe,
-        response,
-        means,
-        human,
-        paperclip_best_response_intervals(response),
-        dbe_value,
-        br_value,
-    )
-
-
-@dataclass
-class PaperclipAnalysis:
-    """The paperclip game solved with the general CIRL machinery (floats).
-
-    Attributes
-    ----------
-    game : CIRLGame
-    robot_response : list of int
-        The robot's option after each human option, best response to DBE.
-    human_choice : ndarray of int, shape (K,)
-        The human's best response to that robot, per grid value.
-    dbe_value, best_response_value, optimal_value : float
-        Joint values of (DBE, robot BR), of (human BR, robot BR), and the CIRL optimum
-        from :func:`~pymc_birl.cirl.solve_exact`.
-    """
-
-    game: CIRLGame
-    robot_response: list[int]
-    human_choice: np.ndarray
-    dbe_value: float
-    best_response_value: float
-    optimal_value: float
-
-    def one_of_each_interval(self) -> tuple[float, float] | None:
-        """The smallest and largest grid ``theta`` at which the human makes ``(1, 1)``."""
-        th = self.game.thetas[self.human_choice == 1]
-        return (float(th.min()), float(th.max())) if th.size else None
-
-
-def paperclip_analysis(theta_grid: Any = 92) -> PaperclipAnalysis:
-    """DBE, the robot's best response, the human's best response and the optimum.
-
-    The robot's best response to DBE is computed on the game's history tree (exact
-    posteriors); the human's best response to it likewise; the optimum with the modified
-    Bellman update.
-
-    Parameters
-    ----------
-    theta_grid : int or sequence of float
-        As in :func:`paperclip_game`.
-    """
-    game = paperclip_game(theta_grid)
-    tree = GameTree(game)
-    pi_dbe = tree.markov_human(dbe_policy(game))
-    rho, _ = robot_best_response(tree, pi_dbe)
-    root = tree.roots[0]
-    noop_r = game.robot_noop
-    response = []
-    for h in range(3):
-        child = tree.children[root, h, noop_r, 1]
-        response.append(int(np.argmax(rho[child])))
-    pi_br = human_best_response(tree, rho)
-    return PaperclipAnalysis(
-        game,
-        response,
-        np.argmax(pi_br[root], axis=0),
-        joint_value(tree, pi_dbe, rho),
-        joint_value(tree, pi_br, rho),
-        solve_exact(game).value,
-    )

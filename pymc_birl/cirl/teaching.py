@@ -19,16 +19,20 @@ likelihood on the box ``[-1, 1]^N_phi``) and, in deployment, plans exactly for i
 Measures, per ``theta``: the regret of the robot's deployment trajectory (averaged over
 uniformly random start states), the KL divergence ``KL(P_theta || P_theta_hat)`` between the
 MaxEnt trajectory distributions from the start, and ``||theta - theta_hat||^2``.
+
+This module holds the world, the two demonstration policies, the robot's IRL and the
+measures; ``examples/cirl_teaching.py`` runs the paper's experiment with them and prints its
+table.
 """
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Literal
 
 import numpy as np
-from scipy import optimize, stats
+from numpy.typing import ArrayLike
+from scipy import optimize
 
 from pymc_birl.mdp.planning import soft_values
 
@@ -42,11 +46,8 @@ __all__ = [
     "maxent_irl",
     "trajectory_kl",
     "deployment_regret",
-    "TeachingResult",
-    "run_teaching_experiment",
 ]
 
-_log = logging.getLogger("pymc_birl")
 #: Action order of the teaching gridworld: (row, column) moves.
 MOVES = ((-1, 0), (1, 0), (0, 1), (0, -1), (0, 0))
 MOVE_NAMES = ("N", "S", "E", "W", "noop")
@@ -100,7 +101,7 @@ def teaching_world(
     n_features: int = 3,
     rbf_width: float = 1.0,
     horizon: int = 6,
-    centres: Any = None,
+    centres: ArrayLike | None = None,
     rng: np.random.Generator | int | None = 0,
 ) -> TeachingWorld:
     """The gridworld of the teaching experiment.
@@ -162,7 +163,7 @@ def teaching_world(
     )
 
 
-def _check_theta(world: TeachingWorld, theta: Any, name: str = "theta") -> np.ndarray:
+def _check_theta(world: TeachingWorld, theta: ArrayLike, name: str = "theta") -> np.ndarray:
     th = np.asarray(theta, dtype=float)
     if th.shape != (world.n_features,):
         raise ValueError(f"{name} must have shape ({world.n_features},), got {th.shape}")
@@ -173,7 +174,7 @@ def _check_theta(world: TeachingWorld, theta: Any, name: str = "theta") -> np.nd
 
 # ---------------------------------------------------------------------- MaxEnt
 def maxent_statistics(
-    world: TeachingWorld, theta: Any, *, lam: float = 1.0, start: int | None = None
+    world: TeachingWorld, theta: ArrayLike, *, lam: float = 1.0, start: int | None = None
 ) -> tuple[float, np.ndarray]:
     """``log Z`` and expected feature counts of the MaxEnt trajectory distribution.
 
@@ -212,7 +213,10 @@ def maxent_statistics(
     expected = np.zeros(world.n_features)
     flat_next = world.next_state.ravel()
     for pi in policies:
-        d = np.bincount(flat_next, weights=(d[:, None] * pi).ravel(), minlength=world.n_states)
+        weights = (d[:, None] * pi).ravel()
+        d = np.bincount(flat_next, weights=weights, minlength=world.n_states).astype(
+            float, copy=False
+        )
         expected += d @ world.features
     return float(v[start]), expected
 
@@ -231,7 +235,7 @@ def _hard_values(world: TeachingWorld, reward: np.ndarray) -> tuple[np.ndarray, 
 
 
 def optimal_trajectory(
-    world: TeachingWorld, theta: Any, *, start: int | None = None
+    world: TeachingWorld, theta: ArrayLike, *, start: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The expert's (DBE) demonstration: an optimal trajectory for ``theta``.
 
@@ -283,7 +287,7 @@ def enumerate_feature_counts(
 
 def instructive_trajectory(
     world: TeachingWorld,
-    theta: Any,
+    theta: ArrayLike,
     *,
     eta: float = 1.0,
     lam: float = 1.0,
@@ -319,12 +323,12 @@ def instructive_trajectory(
 
 def maxent_irl(
     world: TeachingWorld,
-    demo_features: Any,
+    demo_features: ArrayLike,
     *,
     lam: float = 1.0,
     bound: float = 1.0,
     l2: float = 0.0,
-    x0: Any = None,
+    x0: ArrayLike | None = None,
 ) -> np.ndarray:
     """MaxEnt IRL: the MAP of ``theta`` from one demonstration under a uniform box prior.
 
@@ -372,7 +376,9 @@ def maxent_irl(
     return res.x
 
 
-def trajectory_kl(world: TeachingWorld, theta: Any, theta_hat: Any, *, lam: float = 1.0) -> float:
+def trajectory_kl(
+    world: TeachingWorld, theta: ArrayLike, theta_hat: ArrayLike, *, lam: float = 1.0
+) -> float:
     """``KL(P_theta || P_theta_hat)`` between MaxEnt trajectory distributions from the start.
 
     ``= lam (theta - theta_hat) . phi_theta - log Z(theta) + log Z(theta_hat)``.
@@ -385,7 +391,11 @@ def trajectory_kl(world: TeachingWorld, theta: Any, theta_hat: Any, *, lam: floa
 
 
 def deployment_regret(
-    world: TeachingWorld, theta: Any, theta_hat: Any, *, starts: Any = "all"
+    world: TeachingWorld,
+    theta: ArrayLike,
+    theta_hat: ArrayLike,
+    *,
+    starts: Literal["all"] | ArrayLike = "all",
 ) -> float:
     """Regret of the robot that plans exactly for ``theta_hat`` when the reward is ``theta``.
 
@@ -412,164 +422,3 @@ def deployment_regret(
         if s.size == 0 or s.min() < 0 or s.max() >= world.n_states:
             raise ValueError(f"starts must be cells in [0, {world.n_states})")
     return float(np.mean(v_star[s] - v[s]))
-
-
-# ---------------------------------------------------------------------- the experiment
-@dataclass
-class TeachingResult:
-    """Per-``theta`` measures of the teaching experiment for both demonstration policies.
-
-    Attributes
-    ----------
-    thetas : ndarray, shape (n, N_phi)
-    regret, kl, theta_error : dict of ndarray
-        Keyed by ``"dbe"`` and ``"instructive"``, shape (n,) each.
-    theta_hat : dict of ndarray, shape (n, N_phi)
-    settings : dict
-        Every setting used.
-    """
-
-    thetas: np.ndarray
-    regret: dict[str, np.ndarray]
-    kl: dict[str, np.ndarray]
-    theta_error: dict[str, np.ndarray]
-    theta_hat: dict[str, np.ndarray] = field(repr=False)
-    settings: dict[str, Any] = field(default_factory=dict)
-
-    def summary(self) -> list[dict[str, float]]:
-        """One row per measure: means, standard errors, the paired mean difference
-        (instructive - DBE), the fraction of ``theta`` where instructive is better, and the
-        p-values of a paired t-test and of a Wilcoxon signed-rank test (two-sided)."""
-        rows = []
-        for name, data in (
-            ("regret", self.regret),
-            ("kl", self.kl),
-            ("theta_error", self.theta_error),
-        ):
-            d, i = data["dbe"], data["instructive"]
-            diff = i - d
-            n = diff.size
-            nonzero = diff[diff != 0]
-            rows.append(
-                {
-                    "measure": name,
-                    "dbe_mean": float(d.mean()),
-                    "dbe_se": float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else np.nan,
-                    "instructive_mean": float(i.mean()),
-                    "instructive_se": float(i.std(ddof=1) / np.sqrt(n)) if n > 1 else np.nan,
-                    "mean_difference": float(diff.mean()),
-                    "fraction_better": float(np.mean(diff < 0)),
-                    "t_pvalue": float(stats.ttest_rel(i, d).pvalue) if n > 1 else np.nan,
-                    "wilcoxon_pvalue": (
-                        float(stats.wilcoxon(nonzero).pvalue) if nonzero.size > 0 else 1.0
-                    ),
-                }
-            )
-        return rows
-
-    def table(self) -> str:
-        """The summary as a fixed-width text table."""
-        head = (
-            f"{'measure':<12} {'DBE':>16} {'instructive':>16} {'diff':>9} "
-            f"{'better':>7} {'t p':>9} {'wilcoxon p':>11}"
-        )
-        lines = [head, "-" * len(head)]
-        for r in self.summary():
-            lines.append(
-                f"{r['measure']:<12} {r['dbe_mean']:>9.4f} ±{r['dbe_se']:<6.4f}"
-                f"{r['instructive_mean']:>9.4f} ±{r['instructive_se']:<6.4f}"
-                f"{r['mean_difference']:>9.4f} {r['fraction_better']:>7.2f} "
-                f"{r['t_pvalue']:>9.2g} {r['wilcoxon_pvalue']:>11.2g}"
-            )
-        return "\n".join(lines)
-
-
-def run_teaching_experiment(
-    *,
-    world: TeachingWorld | None = None,
-    n_thetas: int = 100,
-    eta: float = 1.0,
-    lam: float = 1.0,
-    deployment_starts: Any = "all",
-    rng: np.random.Generator | int | None = None,
-    **world_kwargs: Any,
-) -> TeachingResult:
-    """Run the teaching experiment: DBE and instructive demonstrations over sampled ``theta``.
-
-    For each ``theta ~ U([-1, 1]^N_phi)`` both demonstrations are given, the robot fits
-    ``theta_hat`` by :func:`maxent_irl` and deploys; the two conditions share ``theta`` and
-    the deployment start states (a paired design).
-
-    Parameters
-    ----------
-    world : TeachingWorld, optional
-        Default ``teaching_world(**world_kwargs)``: grid 5 x 5, 3 features, RBF width 1,
-        horizon 6, centres from seed 0.
-    n_thetas : int
-        Number of sampled parameters (default 100).
-    eta : float
-        Feature-matching weight of the instructive demonstration (default 1).
-    lam : float
-        MaxEnt rationality, for ``phi_theta``, the IRL model and the KL (default 1).
-    deployment_starts : "all" or int
-        ``"all"``: the regret averages over every start cell (default); an int ``m``: over
-        ``m`` start cells drawn per ``theta`` with ``rng``, the same for both conditions.
-    rng : numpy Generator or seed, optional
-        For ``theta`` (and sampled starts).
-    **world_kwargs
-        Passed to :func:`teaching_world` when ``world`` is None.
-
-    Returns
-    -------
-    TeachingResult
-
-    Examples
-    --------
-    >>> from pymc_birl.cirl import run_teaching_experiment
-    >>> res = run_teaching_experiment(n_thetas=5, rng=0)
-    >>> sorted(res.regret)
-    ['dbe', 'instructive']
-    """
-    if world is None:
-        world = teaching_world(**world_kwargs)
-    elif world_kwargs:
-        raise ValueError("pass either world or world settings, not both")
-    n = int(n_thetas)
-    if n < 1:
-        raise ValueError(f"n_thetas must be positive, got {n_thetas}")
-    rng = np.random.default_rng(rng)
-    thetas = rng.uniform(-1.0, 1.0, size=(n, world.n_features))
-    candidates, _ = enumerate_feature_counts(world)
-    out = {key: {"dbe": np.zeros(n), "instructive": np.zeros(n)} for key in ("r", "k", "e")}
-    hats = {"dbe": np.zeros((n, world.n_features)), "instructive": np.zeros((n, world.n_features))}
-    for i, th in enumerate(thetas):
-        if isinstance(deployment_starts, str):
-            if deployment_starts != "all":
-                raise ValueError("deployment_starts must be 'all' or a positive int")
-            starts: Any = "all"
-        else:
-            starts = rng.integers(world.n_states, size=int(deployment_starts))
-        demos = {
-            "dbe": optimal_trajectory(world, th)[1],
-            "instructive": instructive_trajectory(
-                world, th, eta=eta, lam=lam, candidates=candidates
-            ),
-        }
-        for key, phi in demos.items():
-            th_hat = maxent_irl(world, phi, lam=lam)
-            hats[key][i] = th_hat
-            out["r"][key][i] = deployment_regret(world, th, th_hat, starts=starts)
-            out["k"][key][i] = trajectory_kl(world, th, th_hat, lam=lam)
-            out["e"][key][i] = float(((th - th_hat) ** 2).sum())
-    _log.debug("teaching experiment: %d thetas", n)
-    settings = {
-        "grid_size": world.grid_size,
-        "n_features": world.n_features,
-        "rbf_width": world.rbf_width,
-        "horizon": world.horizon,
-        "n_thetas": n,
-        "eta": float(eta),
-        "lam": float(lam),
-        "deployment_starts": deployment_starts,
-    }
-    return TeachingResult(thetas, out["r"], out["k"], out["e"], hats, settings)

@@ -1,4 +1,4 @@
-"""The off-switch game: Theorems 1 and 2, Corollary 1, symmetry, samples, figures."""
+"""The off-switch game: Theorems 1 and 2, Corollary 1, symmetry, samples."""
 
 import numpy as np
 import pytest
@@ -12,38 +12,38 @@ from pymc_birl.cirl import (
     off_switch_delta_theorem2,
     off_switch_values,
     off_switch_values_samples,
-    plot_delta_noisy,
-    plot_delta_rational,
 )
 
 
-def _eq1_by_trapezoid(mu, sigma, beta, n=400_001):
+def _eq1_by_trapezoid(mu, sigma, temperature, n=400_001):
     """Equation 1 by brute-force trapezoid quadrature in z = (u - mu) / sigma."""
     z = np.linspace(-40.0, 40.0, n)
     u = mu + sigma * z
-    pi = (u >= 0).astype(float) if beta == 0 else expit(u / beta)
+    pi = (u >= 0).astype(float) if temperature == 0 else expit(u / temperature)
     dens = np.exp(-0.5 * z * z) / np.sqrt(2 * np.pi)
     return np.trapezoid(pi * u * dens, z) - max(mu, 0.0)
 
 
 CASES = [
-    (mu, sigma, beta)
+    (mu, sigma, temperature)
     for mu in (-1.0, -0.25, 0.0, 0.1, 0.25, 2.0)
     for sigma in (0.05, 0.3, 1.0, 2.5)
-    for beta in (0.02, 0.3, 1.0, 4.0)
+    for temperature in (0.02, 0.3, 1.0, 4.0)
 ]
 
 
 def test_logistic_delta_is_accurate_to_1e8():
-    for mu, sigma, beta in CASES[::3]:
-        ref = _eq1_by_trapezoid(mu, sigma, beta)
-        assert off_switch_delta(mu, sigma, beta=beta) == pytest.approx(ref, abs=1e-9)
+    for mu, sigma, temperature in CASES[::3]:
+        ref = _eq1_by_trapezoid(mu, sigma, temperature)
+        assert off_switch_delta(mu, sigma, temperature=temperature) == pytest.approx(ref, abs=1e-9)
 
 
 def test_theorem2_against_quadrature_of_equation1():
-    for mu, sigma, beta in CASES[1::3]:
-        ref = _eq1_by_trapezoid(mu, sigma, beta)
-        assert off_switch_delta_theorem2(mu, sigma, beta=beta) == pytest.approx(ref, abs=1e-6)
+    for mu, sigma, temperature in CASES[1::3]:
+        ref = _eq1_by_trapezoid(mu, sigma, temperature)
+        assert off_switch_delta_theorem2(mu, sigma, temperature=temperature) == pytest.approx(
+            ref, abs=1e-6
+        )
 
 
 def test_theorem2_rational_closed_form():
@@ -69,32 +69,34 @@ def test_theorem1_rational_human_never_discourages_waiting(rng):
     assert off_switch_delta_samples(-np.abs(u) - 0.1) == 0.0
 
 
-@pytest.mark.parametrize("beta", [0.0, 0.2, 1.5])
-def test_symmetry_in_the_mean(beta):
+@pytest.mark.parametrize("temperature", [0.0, 0.2, 1.5])
+def test_symmetry_in_the_mean(temperature):
     for mu in (0.05, 0.25, 1.0):
         for sigma in (0.1, 0.7, 2.0):
-            assert off_switch_delta(mu, sigma, beta=beta) == pytest.approx(
-                off_switch_delta(-mu, sigma, beta=beta), abs=1e-10
+            assert off_switch_delta(mu, sigma, temperature=temperature) == pytest.approx(
+                off_switch_delta(-mu, sigma, temperature=temperature), abs=1e-10
             )
 
 
 def test_corollary1_dirac_belief():
     for u in (-2.0, -0.3, 0.4, 1.0):
         assert off_switch_delta(u, 0.0) == 0.0  # rational: waiting is (weakly) optimal
-        for beta in (0.1, 1.0):
-            d = off_switch_delta(u, 0.0, beta=beta)
+        for temperature in (0.1, 1.0):
+            d = off_switch_delta(u, 0.0, temperature=temperature)
             assert d < 0  # noisy: waiting is strictly worse
-            assert d == pytest.approx(u * expit(u / beta) - max(u, 0.0), abs=1e-15)
-            assert off_switch_delta_samples(np.full(10, u), beta=beta) == pytest.approx(d)
-    assert off_switch_values(0.5, 0.0, beta=0.3).best == "act"
-    assert off_switch_values(-0.5, 0.0, beta=0.3).best == "switch_off"
+            assert d == pytest.approx(u * expit(u / temperature) - max(u, 0.0), abs=1e-15)
+            assert off_switch_delta_samples(
+                np.full(10, u), temperature=temperature
+            ) == pytest.approx(d)
+    assert off_switch_values(0.5, 0.0, temperature=0.3).best == "act"
+    assert off_switch_values(-0.5, 0.0, temperature=0.3).best == "switch_off"
     assert off_switch_values(0.5, 0.0).best == "wait"
 
 
 def test_monte_carlo_agrees_with_quadrature():
-    for mu, sigma, beta in [(0.25, 1.0, 0.0), (-0.25, 0.5, 0.3), (1.0, 2.0, 1.0)]:
-        exact = off_switch_delta(mu, sigma, beta=beta)
-        mc = off_switch_delta_mc(mu, sigma, beta=beta, n_samples=400_000, rng=1)
+    for mu, sigma, temperature in [(0.25, 1.0, 0.0), (-0.25, 0.5, 0.3), (1.0, 2.0, 1.0)]:
+        exact = off_switch_delta(mu, sigma, temperature=temperature)
+        mc = off_switch_delta_mc(mu, sigma, temperature=temperature, n_samples=400_000, rng=1)
         assert mc == pytest.approx(exact, abs=0.01)
 
 
@@ -102,36 +104,20 @@ def test_correction_probability_and_values():
     # rational H, mu >= 0: H corrects when U < 0
     assert correction_probability(0.5, 1.0) == pytest.approx(0.3085375387259869, abs=1e-12)
     assert correction_probability(-0.5, 1.0) == pytest.approx(0.3085375387259869, abs=1e-12)
-    v = off_switch_values(0.2, 1.0, beta=0.5)
-    assert v.delta == pytest.approx(off_switch_delta(0.2, 1.0, beta=0.5))
+    v = off_switch_values(0.2, 1.0, temperature=0.5)
+    assert v.delta == pytest.approx(off_switch_delta(0.2, 1.0, temperature=0.5))
     vs = off_switch_values_samples([1.0, -2.0, 3.0])
     assert (vs.act, vs.wait, vs.switch_off) == (pytest.approx(2 / 3), pytest.approx(4 / 3), 0.0)
     assert vs.best == "wait"
 
 
 def test_errors():
-    with pytest.raises(ValueError, match="beta must be"):
-        off_switch_delta(0.0, 1.0, beta=-1.0)
+    with pytest.raises(ValueError, match="temperature must be"):
+        off_switch_delta(0.0, 1.0, temperature=-1.0)
+    # H's noise is a temperature; beta is an inverse temperature everywhere else
+    with pytest.raises(TypeError, match="beta"):
+        off_switch_delta(0.0, 1.0, beta=0.5)
     with pytest.raises(ValueError, match="belief_sd must be finite and >= 0"):
         off_switch_delta(0.0, -1.0)
     with pytest.raises(ValueError, match="non-empty"):
         off_switch_delta_samples([])
-
-
-def test_figures_have_the_papers_shapes():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    fig, ax = plot_delta_rational(sigmas=np.linspace(0, 2, 11), means=np.linspace(-1, 1, 9))
-    assert len(ax) == 2 and len(ax[0].lines) == 5
-    y = ax[0].lines[2].get_ydata()  # E[U_a] = 0: sigma / sqrt(2 pi)
-    np.testing.assert_allclose(y, np.linspace(0, 2, 11) / np.sqrt(2 * np.pi), atol=1e-12)
-    fig2, ax2 = plot_delta_noisy(sigmas=np.linspace(0.05, 1, 8), betas=np.linspace(0.05, 1, 8))
-    assert len(ax2) == 3
-    # the Delta = 0 boundary is drawn where Delta changes sign (E[U_a] = +-1/4), not at 0
-    assert len(ax2[0].collections) > 1 and len(ax2[2].collections) > 1
-    assert len(ax2[1].collections) == 1
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    plt.close(fig2)

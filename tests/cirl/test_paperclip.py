@@ -1,4 +1,4 @@
-"""The paperclip-staple game of the CIRL supplement, checked in exact arithmetic."""
+"""The paperclip-staple game of the CIRL supplement: the game, exact intervals, solvers."""
 
 from fractions import Fraction
 
@@ -10,9 +10,7 @@ from pymc_birl.cirl import (
     dbe_policy,
     human_best_response,
     joint_value,
-    paperclip_analysis,
     paperclip_best_response_intervals,
-    paperclip_exact,
     paperclip_game,
     robot_best_response,
     solve_exact,
@@ -21,41 +19,16 @@ from pymc_birl.cirl import (
 from ._reference import brute_force_value
 
 LO, HI = Fraction(41, 92), Fraction(51, 92)  # the paper's thresholds
-MIDPOINTS = [Fraction(2 * k + 1, 184) for k in range(92)]
 
 
-def _exact_value(choice):
-    """Mean over the grid of H's plus R's reward, with R's paper response, in Fractions."""
-    resp = {0: (0, 90), 1: (50, 50), 2: (90, 0)}
-    own = {0: (0, 2), 1: (1, 1), 2: (2, 0)}
-    total = Fraction(0)
-    for th, c in zip(MIDPOINTS, choice, strict=True):
-        (p1, q1), (p2, q2) = own[c], resp[c]
-        total += (p1 + p2) * th + (q1 + q2) * (1 - th)
-    return total / len(MIDPOINTS)
-
-
-def test_robot_best_response_to_dbe_and_human_thresholds():
-    ana = paperclip_analysis(92)
-    # (0,2) -> (0,90), (1,1) -> (50,50), (2,0) -> (90,0)
-    assert ana.robot_response == [0, 1, 2]
-    expected = [1 if LO <= th <= HI else (0 if th < LO else 2) for th in MIDPOINTS]
-    assert ana.human_choice.tolist() == expected
-    assert ana.human_choice.tolist().count(1) == 10  # (2k+1)/184 in [82/184, 102/184]
-
-
-def test_exact_arithmetic_agrees_with_the_paper():
-    ex = paperclip_exact(92)
-    assert ex.robot_response == [0, 1, 2]
-    assert ex.intervals == {0: (Fraction(0), LO), 1: (LO, HI), 2: (HI, Fraction(1))}
-    assert ex.dbe_choice == [0 if th < Fraction(1, 2) else 2 for th in MIDPOINTS]
-    # posterior means after (0,2) and (2,0): E[theta | theta < 1/2] = 1/4 on the midpoints
-    assert ex.posterior_means[0] == Fraction(1, 4) and ex.posterior_means[2] == Fraction(3, 4)
-    assert ex.posterior_means[1] is None  # DBE never makes one of each
-    assert ex.dbe_value == _exact_value(ex.dbe_choice) == 69
-    human = [1 if LO <= th <= HI else (0 if th < LO else 2) for th in MIDPOINTS]
-    assert ex.human_choice == human
-    assert ex.best_response_value == _exact_value(human) > ex.dbe_value
+def test_human_best_response_to_the_irl_robot_has_the_papers_thresholds():
+    # the robot's best response to DBE, (0,2) -> (0,90), (1,1) -> (50,50), (2,0) -> (90,0)
+    # (examples/cirl_paperclip.py derives it): H makes one of each on [41/92, 51/92]
+    assert paperclip_best_response_intervals([0, 1, 2]) == {
+        0: (Fraction(0), LO),
+        1: (LO, HI),
+        2: (HI, Fraction(1)),
+    }
 
 
 def test_intervals_for_other_robot_responses():
@@ -68,19 +41,6 @@ def test_intervals_for_other_robot_responses():
     }
     with pytest.raises(ValueError, match="robot option"):
         paperclip_best_response_intervals([0, 1, 5])
-
-
-def test_float_solvers_match_the_exact_values():
-    ana = paperclip_analysis(92)
-    ex = paperclip_exact(92)
-    assert ana.dbe_value == pytest.approx(float(ex.dbe_value), abs=1e-9)
-    assert ana.best_response_value == pytest.approx(float(ex.best_response_value), abs=1e-9)
-    assert ana.best_response_value > ana.dbe_value
-    # the optimum is at least the new pair; on this grid the new pair is optimal
-    assert ana.optimal_value >= ana.best_response_value - 1e-9
-    assert ana.optimal_value == pytest.approx(float(ex.best_response_value), abs=1e-9)
-    lo, hi = ana.one_of_each_interval()
-    assert float(LO) <= lo and hi <= float(HI)
 
 
 def test_optimum_on_a_coarse_grid_equals_brute_force():

@@ -4,7 +4,6 @@ import itertools
 
 import numpy as np
 import pytest
-from scipy import stats
 from scipy.special import logsumexp
 
 from pymc_birl.cirl import (
@@ -14,7 +13,6 @@ from pymc_birl.cirl import (
     maxent_irl,
     maxent_statistics,
     optimal_trajectory,
-    run_teaching_experiment,
     teaching_world,
     trajectory_kl,
 )
@@ -104,18 +102,3 @@ def test_regret_is_never_negative_and_zero_for_the_truth(small_world, rng):
         assert deployment_regret(small_world, theta, theta_hat) >= 0.0
         assert deployment_regret(small_world, theta, theta_hat, starts=[0, 5]) >= 0.0
         assert deployment_regret(small_world, theta, theta) == 0.0
-
-
-def test_instructive_beats_dbe_on_all_three_measures():
-    res = run_teaching_experiment(n_thetas=100, rng=2024)
-    assert res.thetas.shape == (100, 3)
-    for measure in (res.regret, res.kl, res.theta_error):
-        d, i = measure["dbe"], measure["instructive"]
-        assert i.mean() < d.mean()
-        # paired one-sided Wilcoxon signed-rank test, instructive smaller
-        diff = (i - d)[i != d]
-        assert stats.wilcoxon(diff, alternative="less").pvalue < 1e-3
-    assert np.all(res.regret["dbe"] >= 0) and np.all(res.regret["instructive"] >= 0)
-    rows = {r["measure"]: r for r in res.summary()}
-    assert set(rows) == {"regret", "kl", "theta_error"}
-    assert "instructive" in res.table()
