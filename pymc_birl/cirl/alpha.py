@@ -31,11 +31,12 @@ from __future__ import annotations
 
 import itertools
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.cirl.belief import update_belief
 from pymc_birl.cirl.game import CIRLGame
@@ -83,14 +84,36 @@ class AlphaSet:
         return int(self.vectors.shape[0])
 
     def take(self, idx: np.ndarray) -> AlphaSet:
-        """The subset ``idx``."""
+        """The subset ``idx``.
+
+        Parameters
+        ----------
+        idx : ndarray of int or bool
+            Which vectors to keep (any numpy index of the first axis).
+
+        Returns
+        -------
+        AlphaSet
+            The vectors ``idx`` and their plans.
+        """
         return AlphaSet(
             self.vectors[idx], self.robot_action[idx], self.human_policy[idx], self.successor[idx]
         )
 
     @staticmethod
     def concat(parts: Sequence[AlphaSet]) -> AlphaSet:
-        """Stack several sets."""
+        """Stack several sets.
+
+        Parameters
+        ----------
+        parts : sequence of AlphaSet
+            The sets, in order (at least one).
+
+        Returns
+        -------
+        AlphaSet
+            Their vectors and plans, one after the other.
+        """
         return AlphaSet(
             np.concatenate([p.vectors for p in parts]),
             np.concatenate([p.robot_action for p in parts]),
@@ -101,7 +124,23 @@ class AlphaSet:
 
 @dataclass
 class CIRLTrajectory:
-    """One simulated play of a solved game (see :meth:`CIRLSolution.simulate`)."""
+    """One simulated play of a solved game (see :meth:`CIRLSolution.simulate`).
+
+    Attributes
+    ----------
+    theta_index : int
+        The true parameter's index.
+    states : ndarray of int, shape (n + 1,)
+        The states visited, the start state first.
+    human_actions, robot_actions : ndarray of int, shape (n,)
+        The actions of each step.
+    rewards : ndarray, shape (n,)
+        The reward of each step under the true parameter.
+    beliefs : ndarray, shape (n + 1, K)
+        The robot's belief before each step, and after the last.
+    discounted_return : float
+        ``sum_t gamma^t rewards[t]``.
+    """
 
     theta_index: int
     states: np.ndarray
@@ -128,7 +167,15 @@ class CIRLSolution:
     alphas : list of list of AlphaSet or None
         ``alphas[t][s]`` (None for states unreachable at ``t``).
     human_model : {"coordinated", "boltzmann", "fixed"}
+        The human model solved for.
     beta : float
+        The human's inverse temperature.
+    horizon : int
+        The number of steps planned for (for stationary solutions, the truncation horizon of
+        the infinite-horizon value).
+    stationary : bool
+        Whether the solution is stationary (infinite horizon: one set per state, ``t``
+        ignored).
     stats : list of dict
         Per step, summed over states (``per_state`` has them per state): ``n_candidates``,
         the complete plans a plain enumeration builds (``sum_{a_R} prod_o |Gamma(s'_o)|``,
@@ -139,7 +186,8 @@ class CIRLSolution:
     """
 
     game: CIRLGame = field(repr=False)
-    alphas: list[list[AlphaSet | None]] = field(repr=False)
+    # Sequence (covariant): a solver's list of lists of AlphaSet is one without Nones
+    alphas: Sequence[Sequence[AlphaSet | None]] = field(repr=False)
     human_model: str
     beta: float
     horizon: int
@@ -156,13 +204,43 @@ class CIRLSolution:
             raise ValueError(f"state {s} is not reachable at step {t}")
         return aset
 
-    def best_vector(self, t: int, s: int, belief: Any) -> int:
-        """Index of the vector of ``Gamma_t(s)`` that is best at ``belief``."""
+    def best_vector(self, t: int, s: int, belief: ArrayLike) -> int:
+        """Index of the vector of ``Gamma_t(s)`` that is best at ``belief``.
+
+        Parameters
+        ----------
+        t : int
+            The step (ignored by stationary solutions).
+        s : int
+            The state.
+        belief : array_like, shape (K,)
+            The robot's belief over ``Theta``.
+
+        Returns
+        -------
+        int
+            The index in ``alphas[t][s]``.
+        """
         b = self.game.check_belief(belief)
         return int(np.argmax(self._set(t, s).vectors @ b))
 
-    def value_at(self, t: int, s: int, belief: Any) -> float:
-        """``V_t(s, b)``."""
+    def value_at(self, t: int, s: int, belief: ArrayLike) -> float:
+        """``V_t(s, b)``.
+
+        Parameters
+        ----------
+        t : int
+            The step (ignored by stationary solutions).
+        s : int
+            The state.
+        belief : array_like, shape (K,)
+            ``b``.
+
+        Returns
+        -------
+        float
+            The value of the best vector at ``b``.
+        """
         b = self.game.check_belief(belief)
         return float((self._set(t, s).vectors @ b).max())
 
@@ -171,23 +249,87 @@ class CIRLSolution:
         """The optimal value at the initial belief (the prior), averaged over start states."""
         init = self.game.initial_state_dist
         return float(
-            sum(init[s] * self.value_at(0, s, self.game.prior) for s in np.flatnonzero(init))
+            sum(init[s] * self.value_at(0, int(s), self.game.prior) for s in np.flatnonzero(init))
         )
 
-    def robot_action(self, t: int, s: int, belief: Any) -> int:
-        """The robot's action ``pi_R(t, s, b)``."""
+    def robot_action(self, t: int, s: int, belief: ArrayLike) -> int:
+        """The robot's action ``pi_R(t, s, b)``.
+
+        Parameters
+        ----------
+        t : int
+            The step.
+        s : int
+            The state.
+        belief : array_like, shape (K,)
+            ``b``.
+
+        Returns
+        -------
+        int
+            The first robot action of the best vector at ``b``.
+        """
         return int(self._set(t, s).robot_action[self.best_vector(t, s, belief)])
 
-    def human_policy(self, t: int, s: int, belief: Any) -> np.ndarray:
-        """The human's action distribution ``pi_H(a_H | t, s, b, theta)``, shape (A_H, K)."""
+    def human_policy(self, t: int, s: int, belief: ArrayLike) -> np.ndarray:
+        """The human's action distribution ``pi_H(a_H | t, s, b, theta)``, shape (A_H, K).
+
+        Parameters
+        ----------
+        t : int
+            The step.
+        s : int
+            The state.
+        belief : array_like, shape (K,)
+            The robot's belief ``b``.
+
+        Returns
+        -------
+        ndarray, shape (A_H, K)
+            A copy of the best vector's human policy.
+        """
         return self._set(t, s).human_policy[self.best_vector(t, s, belief)].copy()
 
-    def human_action(self, t: int, s: int, belief: Any, theta_index: int) -> int:
-        """The human's most likely action under ``theta_index`` (her action if rational)."""
+    def human_action(self, t: int, s: int, belief: ArrayLike, theta_index: int) -> int:
+        """The human's most likely action under ``theta_index`` (her action if rational).
+
+        Parameters
+        ----------
+        t : int
+            The step.
+        s : int
+            The state.
+        belief : array_like, shape (K,)
+            The robot's belief ``b``.
+        theta_index : int
+            The true parameter's index.
+
+        Returns
+        -------
+        int
+            The action (the first of tied ones).
+        """
         return int(np.argmax(self.human_policy(t, s, belief)[:, theta_index]))
 
-    def update_belief(self, t: int, s: int, belief: Any, human_action: int) -> np.ndarray:
-        """The robot's belief after seeing ``human_action`` at ``(t, s, b)``."""
+    def update_belief(self, t: int, s: int, belief: ArrayLike, human_action: int) -> np.ndarray:
+        """The robot's belief after seeing ``human_action`` at ``(t, s, b)``.
+
+        Parameters
+        ----------
+        t : int
+            The step.
+        s : int
+            The state.
+        belief : array_like, shape (K,)
+            The belief ``b`` before the action.
+        human_action : int
+            The action seen.
+
+        Returns
+        -------
+        ndarray, shape (K,)
+            The posterior under the solution's own human model.
+        """
         pi = self.human_policy(t, s, belief)
         return update_belief(belief, pi[int(human_action)])
 
@@ -214,6 +356,11 @@ class CIRLSolution:
             ``"plan"``: keep executing the first step's conditional plan (its continuation
             pointers). ``"auto"`` (default) is ``"plan"`` for a Boltzmann human and
             ``"belief"`` otherwise.
+
+        Returns
+        -------
+        float
+            The expected return from the start distribution and the prior.
         """
         follow = self._follow(follow)
         game = self.game
@@ -258,36 +405,45 @@ class CIRLSolution:
         Parameters
         ----------
         theta_index : int
+            The true parameter's index.
         rng : numpy Generator or seed, optional
             For the start state, stochastic human actions and transitions.
         n_steps : int, optional
             Steps to play (default: the horizon; any number for stationary solutions).
         follow : {"auto", "plan", "belief"}
             See :meth:`policy_value`.
+
+        Returns
+        -------
+        CIRLTrajectory
+            The states, actions, rewards and beliefs of the play.
         """
         follow = self._follow(follow)
         game = self.game
         k = int(theta_index)
         if not 0 <= k < game.n_thetas:
             raise ValueError(f"theta_index must lie in [0, {game.n_thetas}), got {theta_index}")
-        rng = np.random.default_rng(rng)
+        gen = np.random.default_rng(rng)
         n_steps = self.horizon if n_steps is None else int(n_steps)
         if not self.stationary and n_steps > self.horizon:
             raise ValueError(f"n_steps must be at most the horizon {self.horizon}")
-        s = int(rng.choice(game.n_states, p=game.initial_state_dist))
+        s = int(gen.choice(game.n_states, p=game.initial_state_dist))
         b = game.prior.copy()
-        states, hs, rs, rews, beliefs = [s], [], [], [], [b]
+        states, beliefs = [s], [b]
+        hs: list[int] = []
+        rs: list[int] = []
+        rews: list[float] = []
         ret, idx = 0.0, -1
         for t in range(n_steps):
             i = self.best_vector(t, s, b) if follow == "belief" or idx < 0 else idx
             aset = self._set(t, s)
             a_r = int(aset.robot_action[i])
             pi = aset.human_policy[i]
-            a_h = int(rng.choice(game.n_human_actions, p=pi[:, k]))
+            a_h = int(gen.choice(game.n_human_actions, p=pi[:, k]))
             rew = float(game.rewards[s, a_h, a_r, k])
             ret += game.discount**t * rew
             b = update_belief(b, pi[a_h])
-            s2 = int(rng.choice(game.n_states, p=game.transitions[s, a_h, a_r]))
+            s2 = int(gen.choice(game.n_states, p=game.transitions[s, a_h, a_r]))
             idx = int(aset.successor[i, a_h, s2]) if follow == "plan" else -1
             s = s2
             states.append(s)
@@ -308,7 +464,7 @@ class CIRLSolution:
 
 # ---------------------------------------------------------------------- model choice
 def _resolve_model(
-    game: CIRLGame, beta: float, human_policy: Any, horizon: int
+    game: CIRLGame, beta: float, human_policy: ArrayLike | None, horizon: int
 ) -> tuple[str, float, np.ndarray | None]:
     if human_policy is not None:
         pi = check_human_policy(game, human_policy, horizon=horizon)
@@ -344,7 +500,7 @@ def solve_exact(
     game: CIRLGame,
     *,
     beta: float = np.inf,
-    human_policy: Any = None,
+    human_policy: ArrayLike | None = None,
     method: Literal["modified", "coordination"] = "modified",
     incremental: bool = True,
     horizon: int | None = None,
@@ -443,7 +599,7 @@ def solve_exact(
             aset, counts = _backup_state(
                 game,
                 int(s),
-                alphas[t + 1],
+                _successor_sets(alphas[t + 1]),
                 model=model,
                 beta=beta,
                 pi=None if pi_fixed is None else pi_fixed[t, s],
@@ -505,10 +661,19 @@ def _cross_sum(
     return vecs, succ
 
 
+def _successor_sets(sets: list[AlphaSet | None]) -> list[AlphaSet]:
+    """The next step's sets, as a backup reads them.
+
+    Only the successors of a reachable state are read, and they are reachable, so none of
+    the sets read is None: the cast states that invariant for the type checker.
+    """
+    return cast("list[AlphaSet]", sets)
+
+
 def _backup_state(
     game: CIRLGame,
     s: int,
-    nxt: list[AlphaSet | None],
+    nxt: list[AlphaSet],
     *,
     model: str,
     beta: float,
@@ -561,11 +726,11 @@ def _backup_state(
                 counts=counts,
             )
             succ = np.full((vecs.shape[0], n_h, n_s), -1, dtype=np.int64)
-            for j, (a_h, s2) in enumerate(obs):
-                succ[:, a_h, s2] = succ_o[:, j]
+            for j, (a_o, s_o) in enumerate(obs):
+                succ[:, a_o, s_o] = succ_o[:, j]
             hp = np.broadcast_to(pi, (vecs.shape[0], n_h, n_k)).copy()
             aset = AlphaSet(vecs, np.zeros(vecs.shape[0], dtype=np.int64), hp, succ)
-            n_plans = float(np.prod([len(nxt[s2]) for _, s2 in obs], dtype=float))
+            n_plans = float(np.prod([len(nxt[s2]) for _, s2 in obs], dtype=np.float64))
         else:
             # one set G_a per available human action
             g_vecs, g_succ = [], []
@@ -588,7 +753,7 @@ def _backup_state(
             n_plans = float(
                 np.prod(
                     [len(nxt[s2]) for a_h in avail_h for s2 in np.flatnonzero(t_s[a_h, a_r] > 0)],
-                    dtype=float,
+                    dtype=np.float64,
                 )
             )
             if method == "coordination":
@@ -671,7 +836,7 @@ def _combine_max(
     rows = np.arange(vecs.shape[0])[:, None]
     hp[rows, act, np.arange(n_k)[None, :]] = 1.0
     # continuations of observations the human never produces under this plan are irrelevant
-    used = hp.any(axis=2)  # (m, A_H)
+    used = np.asarray(hp.any(axis=2))  # (m, A_H); asarray: numpy's hints allow a scalar
     succ = np.where(used[:, :, None], succ, -1)
     return AlphaSet(vecs, np.zeros(vecs.shape[0], dtype=np.int64), hp, succ)
 
@@ -712,7 +877,7 @@ def _combine_rules(
     succ = np.tile(succ, (rules.shape[0], 1, 1))
     hp = np.zeros((vecs.shape[0], n_h, n_k))
     hp[np.arange(vecs.shape[0])[:, None], act, ks[None, :]] = 1.0
-    used = hp.any(axis=2)
+    used = np.asarray(hp.any(axis=2))  # asarray: numpy's hints allow a scalar
     succ = np.where(used[:, :, None], succ, -1)
     return AlphaSet(vecs, np.zeros(vecs.shape[0], dtype=np.int64), hp, succ)
 
@@ -752,32 +917,42 @@ def default_belief_points(
     ``Theta`` (the beliefs a rational human's actions produce) and flat-Dirichlet draws, in
     that order, ``max(n, K + 1)`` in all, duplicates removed.
 
+    Parameters
+    ----------
+    game : CIRLGame
+        Gives the prior and ``K``.
+    n : int
+        How many beliefs to make (at least ``K + 1`` are made).
+    rng : numpy Generator or seed, optional
+        For the random subsets and the Dirichlet draws.
+
     Returns
     -------
     ndarray, shape (m, K)
+        The distinct beliefs, sorted.
     """
-    rng = np.random.default_rng(rng)
+    gen = np.random.default_rng(rng)
     n_k = game.n_thetas
     pts = [game.prior, *np.eye(n_k)]
     n_sub = max(0, (n - len(pts)) // 2)
     for _ in range(n_sub):
-        mask = rng.random(n_k) < 0.5
+        mask = gen.random(n_k) < 0.5
         if not mask.any():
-            mask[rng.integers(n_k)] = True
+            mask[gen.integers(n_k)] = True
         w = game.prior * mask
         if w.sum() > 0:
             pts.append(w / w.sum())
     while len(pts) < n:
-        pts.append(rng.dirichlet(np.ones(n_k)))
+        pts.append(gen.dirichlet(np.ones(n_k)))
     return np.unique(np.round(np.asarray(pts), 14), axis=0)
 
 
 def solve_point_based(
     game: CIRLGame,
-    beliefs: Any = None,
+    beliefs: ArrayLike | None = None,
     *,
     beta: float = np.inf,
-    human_policy: Any = None,
+    human_policy: ArrayLike | None = None,
     n_beliefs: int = 32,
     horizon: int | None = None,
     tol: float = 1e-6,
@@ -809,6 +984,9 @@ def solve_point_based(
         Finite-horizon backups (default ``game.horizon``): one backup per belief, state and
         step (PBVI). Infinite horizons repeat sweeps over all states until the values at the
         beliefs change by less than ``tol``.
+    tol : float
+        Convergence tolerance of the infinite-horizon sweeps (scaled by ``1 - gamma``), and
+        the truncation tolerance of the reported horizon.
     max_iter : int
         Sweep limit for infinite horizons.
     n_ascent : int
@@ -835,12 +1013,12 @@ def solve_point_based(
     """
     if beliefs is None:
         beliefs = default_belief_points(game, n=n_beliefs, rng=rng)
-    beliefs = np.atleast_2d(np.asarray(beliefs, dtype=float))
-    if beliefs.shape[1] != game.n_thetas:
-        raise ValueError(f"beliefs must have shape (m, {game.n_thetas}), got {beliefs.shape}")
-    if np.any(beliefs < 0) or np.any(np.abs(beliefs.sum(axis=1) - 1) > 1e-8):
+    points = np.atleast_2d(np.asarray(beliefs, dtype=float))
+    if points.shape[1] != game.n_thetas:
+        raise ValueError(f"beliefs must have shape (m, {game.n_thetas}), got {points.shape}")
+    if np.any(points < 0) or np.any(np.abs(points.sum(axis=1) - 1) > 1e-8):
         raise ValueError("beliefs must be rows of probabilities over Theta")
-    beliefs = np.vstack([game.prior[None, :], beliefs])
+    points = np.vstack([game.prior[None, :], points])
     finite = horizon is not None or game.horizon is not None
     h = game.check_horizon(horizon) if finite else 1
     model, beta, pi_fixed = _resolve_model(game, beta, human_policy, h)
@@ -854,18 +1032,19 @@ def solve_point_based(
         stats: list[dict[str, Any]] = [None] * h  # type: ignore[list-item]
         for t in range(h - 1, -1, -1):
             kept = 0
-            for s in np.flatnonzero(reach[t]):
+            for s_reached in np.flatnonzero(reach[t]):
+                s = int(s_reached)
                 aset = _point_backup_state(
                     game,
-                    int(s),
-                    alphas[t + 1],
-                    beliefs,
+                    s,
+                    _successor_sets(alphas[t + 1]),
+                    points,
                     model,
                     beta,
                     None if pi_fixed is None else pi_fixed[t, s],
                     n_ascent,
                 )
-                alphas[t][int(s)] = aset
+                alphas[t][s] = aset
                 kept += len(aset)
             stats[t] = {"n_candidates": kept, "n_generated": kept, "n_kept": kept}
         return CIRLSolution(game, alphas[:h], model, beta, h, stats=stats)
@@ -874,24 +1053,24 @@ def solve_point_based(
         raise ValueError(f"sweep must be 'pbvi' or 'perseus', got {sweep!r}")
     rng_p = np.random.default_rng(rng)
     if sweep == "pbvi":
-        cur: list[AlphaSet | None] = [zero] * game.n_states
+        cur: list[AlphaSet] = [zero] * game.n_states
     else:  # Perseus starts from a lower bound so that every sweep improves every belief
         low = float(game.rewards.min()) / (1.0 - game.discount)
         cur = [_constant_set(game, low) for _ in range(game.n_states)]
-    old = np.full((game.n_states, beliefs.shape[0]), -np.inf)
+    old = np.full((game.n_states, points.shape[0]), -np.inf)
     n_sweeps = n_backups = 0
     for n_sweeps in range(1, max_iter + 1):  # noqa: B007
-        new = []
+        new: list[AlphaSet] = []
         for s in range(game.n_states):
             pi_s = None if pi_fixed is None else pi_fixed[0, s]
             if sweep == "pbvi":
-                new.append(_point_backup_state(game, s, cur, beliefs, model, beta, pi_s, n_ascent))
-                n_backups += beliefs.shape[0]
+                new.append(_point_backup_state(game, s, cur, points, model, beta, pi_s, n_ascent))
+                n_backups += points.shape[0]
             else:
-                aset, nb = _perseus_state(game, s, cur, beliefs, model, beta, pi_s, n_ascent, rng_p)
+                aset, nb = _perseus_state(game, s, cur, points, model, beta, pi_s, n_ascent, rng_p)
                 new.append(aset)
                 n_backups += nb
-        vals = np.stack([(beliefs @ a.vectors.T).max(axis=1) for a in new])
+        vals = np.stack([(points @ a.vectors.T).max(axis=1) for a in new])
         cur = new
         if np.abs(vals - old).max() < tol * (1 - game.discount):
             break
@@ -919,7 +1098,7 @@ def _constant_set(game: CIRLGame, value: float) -> AlphaSet:
 def _perseus_state(
     game: CIRLGame,
     s: int,
-    cur: list[AlphaSet | None],
+    cur: list[AlphaSet],
     beliefs: np.ndarray,
     model: str,
     beta: float,
@@ -952,7 +1131,7 @@ def _perseus_state(
 def _point_backup_state(
     game: CIRLGame,
     s: int,
-    nxt: list[AlphaSet | None],
+    nxt: list[AlphaSet],
     beliefs: np.ndarray,
     model: str,
     beta: float,
@@ -966,18 +1145,33 @@ def _point_backup_state(
     avail_r = np.flatnonzero(game.robot_action_mask[s])
     out_vecs, out_ract, out_hp, out_succ = [], [], [], []
     for b in beliefs:
-        best = None
+        best: tuple[np.ndarray, np.ndarray, np.ndarray, int] | None = None
         for a_r in avail_r:
             cand = _point_plan(
-                b, s, a_r, avail_h, t_s, r_s, nxt, gamma, model, beta, pi, n_ascent, n_h, n_s, n_k
+                b,
+                s,
+                int(a_r),
+                avail_h,
+                t_s,
+                r_s,
+                nxt,
+                gamma,
+                model,
+                beta,
+                pi,
+                n_ascent,
+                n_h,
+                n_s,
+                n_k,
             )
             if best is None or cand[0] @ b > best[0] @ b + 1e-15:
-                best = (*cand, a_r)
-        vec, hp, succ, a_r = best
+                best = (*cand, int(a_r))
+        assert best is not None  # every state has an available robot action
+        vec, hp, succ, a_best = best
         out_vecs.append(vec)
         out_hp.append(hp)
         out_succ.append(succ)
-        out_ract.append(a_r)
+        out_ract.append(a_best)
     vecs = np.asarray(out_vecs)
     _, keep = np.unique(np.round(vecs, 12), axis=0, return_index=True)
     keep.sort()
@@ -996,7 +1190,7 @@ def _point_plan(
     avail_h: np.ndarray,
     t_s: np.ndarray,
     r_s: np.ndarray,
-    nxt: list[AlphaSet | None],
+    nxt: list[AlphaSet],
     gamma: float,
     model: str,
     beta: float,
@@ -1028,6 +1222,7 @@ def _point_plan(
 
     def policy(q: np.ndarray) -> np.ndarray:
         if model == "fixed":
+            assert pi is not None  # the fixed model comes with its policy
             return pi
         p = np.zeros((n_h, n_k))
         qa = q[avail_h]
@@ -1041,7 +1236,9 @@ def _point_plan(
     def vector(p: np.ndarray, q: np.ndarray) -> np.ndarray:
         return np.where(p > 0, p * np.where(np.isfinite(q), q, 0.0), 0.0).sum(axis=0)
 
+    best: tuple[np.ndarray, np.ndarray, np.ndarray] | None
     if model == "fixed":  # a fixed human makes the choice separable: one pass is exact
+        assert pi is not None  # the fixed model comes with its policy
         choose(pi * b[None, :])
         q = q_values()
         best = (vector(pi, q), pi.copy(), succ.copy())
@@ -1077,12 +1274,15 @@ def _point_plan(
                     break
                 prev = val
                 choose(p * b[None, :])
+        # the first start's first round sets best: its value beats -inf
+        assert best is not None
         if model == "coordinated":
             best, best_val = _local_search(
                 best, best_val, b, avail_h, choose, q_values, policy, vector, succ, n_ascent
             )
     vec, p, sc = best
-    sc = np.where(p.any(axis=1)[:, None], sc, -1)
+    used = np.asarray(p.any(axis=1))  # asarray: numpy's hints allow a scalar
+    sc = np.where(used[:, None], sc, -1)
     return vec, p, sc
 
 
@@ -1091,10 +1291,10 @@ def _local_search(
     best_val: float,
     b: np.ndarray,
     avail_h: np.ndarray,
-    choose: Any,
-    q_values: Any,
-    policy: Any,
-    vector: Any,
+    choose: Callable[[np.ndarray], None],
+    q_values: Callable[[], np.ndarray],
+    policy: Callable[[np.ndarray], np.ndarray],
+    vector: Callable[[np.ndarray, np.ndarray], np.ndarray],
     succ: np.ndarray,
     max_rounds: int,
 ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], float]:

@@ -9,9 +9,10 @@ under the mean of its belief (exact here, since the reward is linear in the beli
 
 from __future__ import annotations
 
-from typing import Any
+from typing import SupportsInt, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.cirl.game import CIRLGame
 
@@ -20,6 +21,20 @@ __all__ = ["apprenticeship_game", "apprenticeship_state"]
 
 def apprenticeship_state(step: int, world_state: int, n_world_states: int) -> int:
     """The game-state index of ``(step, world_state)`` in :func:`apprenticeship_game`.
+
+    Parameters
+    ----------
+    step : int
+        The time step.
+    world_state : int
+        The world MDP's state.
+    n_world_states : int
+        The number of world states ``S``.
+
+    Returns
+    -------
+    int
+        ``step * S + world_state``.
 
     Examples
     --------
@@ -31,15 +46,15 @@ def apprenticeship_state(step: int, world_state: int, n_world_states: int) -> in
 
 
 def apprenticeship_game(
-    transitions: Any,
-    rewards: Any,
+    transitions: ArrayLike,
+    rewards: ArrayLike,
     *,
     n_learning: int,
     n_deployment: int,
-    prior: Any = None,
-    thetas: Any = None,
-    learning_start: Any = 0,
-    deployment_start: Any = None,
+    prior: ArrayLike | None = None,
+    thetas: ArrayLike | None = None,
+    learning_start: int | ArrayLike = 0,
+    deployment_start: int | ArrayLike | None = None,
     discount: float = 1.0,
     alternate: bool = False,
 ) -> CIRLGame:
@@ -99,14 +114,15 @@ def apprenticeship_game(
     n_game = n_steps * n_s + 1
     end = n_game - 1
 
-    def dist(x: Any, name: str) -> np.ndarray | None:
+    def dist(x: int | ArrayLike | None, name: str) -> np.ndarray | None:
         if x is None:
             return None
         if np.ndim(x) == 0:
             d = np.zeros(n_s)
-            if not 0 <= int(x) < n_s:
+            s = int(cast(SupportsInt, x))  # 0-d: a Python or numpy scalar
+            if not 0 <= s < n_s:
                 raise ValueError(f"{name} {x} is outside [0, {n_s})")
-            d[int(x)] = 1.0
+            d[s] = 1.0
             return d
         d = np.asarray(x, dtype=float)
         if d.shape != (n_s,) or np.any(d < 0) or abs(d.sum() - 1) > 1e-8:

@@ -14,9 +14,10 @@ probability ``∝ exp(beta q[a_H, theta])``. Both come from
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.mdp.planning import boltzmann_policy
 
@@ -24,9 +25,11 @@ __all__ = ["human_action_likelihood", "update_belief", "belief_update_from_value
 
 _log = logging.getLogger("pymc_birl")
 
+OnImpossible = Literal["keep", "raise"]
+
 
 def human_action_likelihood(
-    q_human: Any, *, beta: float = np.inf, available: Any = None
+    q_human: ArrayLike, *, beta: float = np.inf, available: ArrayLike | None = None
 ) -> np.ndarray:
     """``P(a_H | theta)`` of a rational or Boltzmann-rational human.
 
@@ -59,23 +62,26 @@ def human_action_likelihood(
     if q.ndim != 2:
         raise ValueError(f"q_human must have shape (A_H, K), got {q.shape}")
     if available is not None:
-        available = np.asarray(available, dtype=bool)
-        if available.shape != (q.shape[0],):
-            raise ValueError(f"available must have shape ({q.shape[0]},), got {available.shape}")
-        if not available.any():
+        avail = np.asarray(available, dtype=bool)
+        if avail.shape != (q.shape[0],):
+            raise ValueError(f"available must have shape ({q.shape[0]},), got {avail.shape}")
+        if not avail.any():
             raise ValueError("available must allow at least one action")
         full = np.zeros_like(q)
-        full[available] = boltzmann_policy(q[available].T, beta).T
+        full[avail] = boltzmann_policy(q[avail].T, beta).T
         return full
     return boltzmann_policy(q.T, beta).T
 
 
-def update_belief(belief: Any, likelihood: Any, *, on_impossible: str = "keep") -> np.ndarray:
+def update_belief(
+    belief: ArrayLike, likelihood: ArrayLike, *, on_impossible: OnImpossible = "keep"
+) -> np.ndarray:
     """Bayes' rule ``b'(theta) ∝ likelihood(theta) b(theta)``.
 
     Parameters
     ----------
     belief : array_like, shape (K,)
+        The prior belief ``b``.
     likelihood : array_like, shape (K,)
         ``P(observation | theta)``, for instance one row of :func:`human_action_likelihood`.
     on_impossible : {"keep", "raise"}
@@ -87,6 +93,7 @@ def update_belief(belief: Any, likelihood: Any, *, on_impossible: str = "keep") 
     Returns
     -------
     ndarray, shape (K,)
+        The posterior ``b'`` (a copy of ``b`` for an impossible observation kept).
 
     Examples
     --------
@@ -117,24 +124,31 @@ def update_belief(belief: Any, likelihood: Any, *, on_impossible: str = "keep") 
 
 
 def belief_update_from_values(
-    belief: Any,
-    q_human: Any,
+    belief: ArrayLike,
+    q_human: ArrayLike,
     human_action: int,
     *,
     beta: float = np.inf,
-    available: Any = None,
-    on_impossible: str = "keep",
+    available: ArrayLike | None = None,
+    on_impossible: OnImpossible = "keep",
 ) -> np.ndarray:
     """The robot's posterior after seeing ``human_action`` from a (Boltzmann-)rational human.
 
     Parameters
     ----------
     belief : array_like, shape (K,)
+        The prior belief.
     q_human : array_like, shape (A_H, K)
         The human's action values under each parameter.
     human_action : int
+        The action seen.
     beta, available, on_impossible
         See :func:`human_action_likelihood` and :func:`update_belief`.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        The posterior belief.
 
     Examples
     --------

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.cirl.alpha import CIRLSolution
 from pymc_birl.cirl.game import CIRLGame
@@ -45,7 +45,7 @@ _TIE = 1e-12
 def dbe_policy(
     game: CIRLGame,
     *,
-    robot_policy: Any = None,
+    robot_policy: ArrayLike | None = None,
     beta: float = np.inf,
     horizon: int | None = None,
     tol: float = 1e-10,
@@ -69,6 +69,10 @@ def dbe_policy(
     horizon : int, optional
         Defaults to the game's; infinite-horizon games get a stationary policy by value
         iteration to ``tol``.
+    tol : float
+        Stopping tolerance of that value iteration (sup-norm change of ``V``).
+    max_iter : int
+        Its most sweeps.
 
     Returns
     -------
@@ -176,7 +180,10 @@ class GameTree:
         self.game = game
         self.horizon = game.check_horizon(horizon)
         n_h, n_r, n_s = game.n_human_actions, game.n_robot_actions, game.n_states
-        ts, ss, parents, steps = [], [], [], []
+        ts: list[int] = []
+        ss: list[int] = []
+        parents: list[int] = []
+        steps: list[tuple[int, int, int]] = []
         children: list[np.ndarray] = []
         frontier = []
         for s0 in np.flatnonzero(game.initial_state_dist > 0):
@@ -221,8 +228,13 @@ class GameTree:
         """Number of nodes ``N``."""
         return int(self.t.size)
 
-    def markov_human(self, human_policy: Any) -> np.ndarray:
+    def markov_human(self, human_policy: ArrayLike) -> np.ndarray:
         """A Markov human policy ``(S, A_H, K)`` or ``(H, S, A_H, K)`` on the tree's nodes.
+
+        Parameters
+        ----------
+        human_policy : array_like, shape (S, A_H, K) or (H, S, A_H, K)
+            ``pi_H(a_H | s, theta)``, stationary or time-indexed.
 
         Returns
         -------
@@ -256,6 +268,11 @@ class GameTree:
         The robot tracks its belief along each history with the solution's own human model
         (the likelihood of the vector it acts on) and plays ``solution.robot_action``.
 
+        Parameters
+        ----------
+        solution : CIRLSolution
+            A solution of the tree's game.
+
         Returns
         -------
         ndarray, shape (N, A_R)
@@ -270,6 +287,11 @@ class GameTree:
     def human_from_solution(self, solution: CIRLSolution) -> np.ndarray:
         """The human policy of a :class:`~pymc_birl.cirl.CIRLSolution` on the tree's nodes.
 
+        Parameters
+        ----------
+        solution : CIRLSolution
+            A solution of the tree's game.
+
         Returns
         -------
         ndarray, shape (N, A_H, K)
@@ -283,7 +305,7 @@ class GameTree:
 
 
 def _check_tree_policy(
-    tree: GameTree, policy: Any, n_a: int, name: str, k: int | None
+    tree: GameTree, policy: ArrayLike, n_a: int, name: str, k: int | None
 ) -> np.ndarray:
     p = np.asarray(policy, dtype=float)
     want = (tree.n_nodes, n_a) if k is None else (tree.n_nodes, n_a, k)
@@ -312,14 +334,22 @@ def _expected_step(
     return out
 
 
-def joint_value(tree: GameTree, human_policy: Any, robot_policy: Any) -> float:
+def joint_value(tree: GameTree, human_policy: ArrayLike, robot_policy: ArrayLike) -> float:
     """Expected return of a policy pair on the history tree, averaged over the prior.
 
     Parameters
     ----------
     tree : GameTree
+        The game's history tree.
     human_policy : array_like, shape (N, A_H, K)
+        ``pi_H(a_H | node, theta)``.
     robot_policy : array_like, shape (N, A_R)
+        ``pi_R(a_R | node)``.
+
+    Returns
+    -------
+    float
+        ``E_theta~P0 E[sum_t gamma^t R]`` from the start distribution.
     """
     game = tree.game
     pi_h = _check_tree_policy(
@@ -334,7 +364,7 @@ def joint_value(tree: GameTree, human_policy: Any, robot_policy: Any) -> float:
     return float(sum(init[tree.s[r]] * game.prior @ v[r] for r in tree.roots))
 
 
-def robot_best_response(tree: GameTree, human_policy: Any) -> tuple[np.ndarray, np.ndarray]:
+def robot_best_response(tree: GameTree, human_policy: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """The robot's Bayes-optimal policy against a fixed human policy on the history tree.
 
     At each node the robot's belief is the exact posterior given the history,
@@ -385,7 +415,9 @@ def robot_best_response(tree: GameTree, human_policy: Any) -> tuple[np.ndarray, 
     return rho, beliefs
 
 
-def human_best_response(tree: GameTree, robot_policy: Any, *, beta: float = np.inf) -> np.ndarray:
+def human_best_response(
+    tree: GameTree, robot_policy: ArrayLike, *, beta: float = np.inf
+) -> np.ndarray:
     """The human's optimal policy, for each ``theta``, against a fixed robot policy.
 
     Parameters
@@ -458,7 +490,7 @@ class IBRResult:
 def iterated_best_response(
     game: CIRLGame,
     *,
-    human_start: Any = None,
+    human_start: ArrayLike | None = None,
     max_iter: int = 20,
     horizon: int | None = None,
     tree: GameTree | None = None,
@@ -477,6 +509,8 @@ def iterated_best_response(
         nodes ``(N, A_H, K)``; default :func:`dbe_policy`.
     max_iter : int
         Rounds at most.
+    horizon : int, optional
+        Defaults to the game's (ignored when ``tree`` is given).
     tree : GameTree, optional
         Reuse an existing tree.
 

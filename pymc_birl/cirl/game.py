@@ -9,10 +9,11 @@ the human H observes the reward parameter ``theta``. The robot R holds a belief 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Callable, Hashable, Sequence
+from typing import Any, SupportsInt, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.mdp.tabular import read_only_copy
 
@@ -82,22 +83,22 @@ class CIRLGame:
 
     def __init__(
         self,
-        transitions: Any,
-        rewards: Any,
+        transitions: ArrayLike,
+        rewards: ArrayLike,
         *,
-        prior: Any = None,
-        thetas: Any = None,
+        prior: ArrayLike | None = None,
+        thetas: ArrayLike | None = None,
         discount: float = 1.0,
         horizon: int | None = None,
-        initial_state: Any = 0,
-        human_action_mask: Any = None,
-        robot_action_mask: Any = None,
+        initial_state: int | ArrayLike = 0,
+        human_action_mask: ArrayLike | None = None,
+        robot_action_mask: ArrayLike | None = None,
         human_noop: int | None = None,
         robot_noop: int | None = None,
-        turn: Any = None,
-        state_labels: Sequence[Any] | None = None,
-        human_action_labels: Sequence[Any] | None = None,
-        robot_action_labels: Sequence[Any] | None = None,
+        turn: ArrayLike | None = None,
+        state_labels: Sequence[Hashable] | None = None,
+        human_action_labels: Sequence[Hashable] | None = None,
+        robot_action_labels: Sequence[Hashable] | None = None,
     ) -> None:
         t = _check_transitions(transitions)
         n_s, n_h, n_r = t.shape[:3]
@@ -135,7 +136,7 @@ class CIRLGame:
         self._horizon = horizon
 
         if np.ndim(initial_state) == 0:
-            s0 = int(initial_state)
+            s0 = int(cast(SupportsInt, initial_state))  # 0-d: a Python or numpy scalar
             if not 0 <= s0 < n_s:
                 raise ValueError(f"initial_state {s0} is outside [0, {n_s})")
             init = np.zeros(n_s)
@@ -151,10 +152,10 @@ class CIRLGame:
         if turn is None:
             self._turn = None
         else:
-            turn = np.asarray(turn)
-            if turn.shape != (n_s,) or not np.isin(turn, (HUMAN, ROBOT, END)).all():
+            turn_arr = np.asarray(turn)
+            if turn_arr.shape != (n_s,) or not np.isin(turn_arr, (HUMAN, ROBOT, END)).all():
                 raise ValueError(f"turn must be ({n_s},) codes HUMAN/ROBOT/END (0/1/2)")
-            self._turn = read_only_copy(turn.astype(np.int64))
+            self._turn = read_only_copy(turn_arr.astype(np.int64))
         self._state_labels = _check_labels(state_labels, n_s, "state_labels")
         self._h_labels = _check_labels(human_action_labels, n_h, "human_action_labels")
         self._r_labels = _check_labels(robot_action_labels, n_r, "robot_action_labels")
@@ -163,11 +164,12 @@ class CIRLGame:
     @classmethod
     def turn_based(
         cls,
-        turn: Sequence[Any],
-        human_transitions: Any,
-        robot_transitions: Any,
-        human_rewards: Any,
-        robot_rewards: Any,
+        turn: Sequence[str | int],
+        human_transitions: ArrayLike,
+        robot_transitions: ArrayLike,
+        human_rewards: ArrayLike,
+        robot_rewards: ArrayLike,
+        # forwarded to CIRLGame, whose keywords have different types
         **kwargs: Any,
     ) -> CIRLGame:
         """A turn-based game: in each state one player acts and the other plays a no-op.
@@ -206,16 +208,16 @@ class CIRLGame:
         >>> game.n_human_actions, game.human_noop, game.robot_action_mask.tolist()
         (3, 2, [[False, True], [True, False]])
         """
-        codes = []
+        code_list: list[int] = []
         for i, v in enumerate(turn):
             key = v if isinstance(v, str) else None
             if key is None and int(v) in (HUMAN, ROBOT, END):
-                codes.append(int(v))
+                code_list.append(int(v))
                 continue
             if key not in _TURN_CODES:
                 raise ValueError(f"turn[{i}] must be 'H', 'R' or 'end', got {v!r}")
-            codes.append(_TURN_CODES[key])
-        codes = np.asarray(codes, dtype=np.int64)
+            code_list.append(_TURN_CODES[key])
+        codes = np.asarray(code_list, dtype=np.int64)
         n_s = codes.size
         th = np.asarray(human_transitions, dtype=float)
         tr = np.asarray(robot_transitions, dtype=float)
@@ -275,9 +277,11 @@ class CIRLGame:
     @classmethod
     def from_reward_function(
         cls,
-        transitions: Any,
-        reward_fn: Callable[[Any], Any],
-        thetas: Any,
+        transitions: ArrayLike,
+        # theta is one row of the float grid: a scalar (K,) or an (d,) array (K, d)
+        reward_fn: Callable[[Any], ArrayLike],
+        thetas: ArrayLike,
+        # forwarded to CIRLGame, whose keywords have different types
         **kwargs: Any,
     ) -> CIRLGame:
         """A game whose reward is given as a function of ``theta``.
@@ -285,18 +289,24 @@ class CIRLGame:
         Parameters
         ----------
         transitions : array_like, shape (S, A_H, A_R, S)
+            ``T(s' | s, a_H, a_R)``.
         reward_fn : callable
             ``reward_fn(theta)`` returns the ``(S, A_H, A_R)`` reward array for one value.
         thetas : array_like, shape (K,) or (K, d)
             The parameter grid (see :func:`discretize_prior` for continuous priors).
         **kwargs
             Passed to :class:`CIRLGame` (``prior``, ``horizon``, ...).
+
+        Returns
+        -------
+        CIRLGame
+            With ``rewards[..., k] = reward_fn(thetas[k])``.
         """
-        thetas = np.asarray(thetas, dtype=float)
-        if thetas.ndim not in (1, 2) or thetas.shape[0] < 1:
-            raise ValueError(f"thetas must have shape (K,) or (K, d), got {thetas.shape}")
-        r = np.stack([np.asarray(reward_fn(th), dtype=float) for th in thetas], axis=-1)
-        return cls(transitions, r, thetas=thetas, **kwargs)
+        grid = np.asarray(thetas, dtype=float)
+        if grid.ndim not in (1, 2) or grid.shape[0] < 1:
+            raise ValueError(f"thetas must have shape (K,) or (K, d), got {grid.shape}")
+        r = np.stack([np.asarray(reward_fn(th), dtype=float) for th in grid], axis=-1)
+        return cls(transitions, r, thetas=grid, **kwargs)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -423,7 +433,23 @@ class CIRLGame:
         return out
 
     def check_horizon(self, horizon: int | None) -> int:
-        """The finite horizon to plan for: ``horizon`` or ``self.horizon``."""
+        """The finite horizon to plan for: ``horizon`` or ``self.horizon``.
+
+        Parameters
+        ----------
+        horizon : int, optional
+            A positive number of steps; None means the game's own.
+
+        Returns
+        -------
+        int
+            The horizon.
+
+        Raises
+        ------
+        ValueError
+            If it is not a positive integer, or both are None (an infinite-horizon game).
+        """
         return self._resolve_horizon(horizon)
 
     def _resolve_horizon(self, horizon: int | None) -> int:
@@ -435,12 +461,38 @@ class CIRLGame:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         return int(horizon)
 
-    def check_belief(self, belief: Any, name: str = "belief") -> np.ndarray:
-        """Validate a belief over ``Theta`` (shape (K,), non-negative, sums to 1)."""
+    def check_belief(self, belief: ArrayLike | None, name: str = "belief") -> np.ndarray:
+        """Validate a belief over ``Theta`` (shape (K,), non-negative, sums to 1).
+
+        Parameters
+        ----------
+        belief : array_like, shape (K,), optional
+            The belief; None means uniform.
+        name : str
+            The argument's name in error messages.
+
+        Returns
+        -------
+        ndarray, shape (K,)
+            The belief as floats, renormalised.
+        """
         return _check_distribution(belief, self.n_thetas, name)
 
-    def check_state(self, s: Any, name: str = "s") -> int:
-        """Validate a state index."""
+    def check_state(self, s: int, name: str = "s") -> int:
+        """Validate a state index.
+
+        Parameters
+        ----------
+        s : int
+            The index (an integral float or numpy integer is accepted).
+        name : str
+            The argument's name in error messages.
+
+        Returns
+        -------
+        int
+            ``s`` as an int in ``[0, S)``.
+        """
         s_int = int(s)
         if s_int != s or not 0 <= s_int < self.n_states:
             raise ValueError(f"{name} must be a state index in [0, {self.n_states}), got {s!r}")
@@ -535,13 +587,31 @@ def random_game(
     ``min(2, S)``) with flat-Dirichlet probabilities; rewards are standard normal; the
     prior is flat-Dirichlet; the start state is 0.
 
+    Parameters
+    ----------
+    n_states, n_human_actions, n_robot_actions, n_thetas : int
+        The sizes ``S``, ``A_H``, ``A_R`` and ``K``.
+    horizon : int
+        The number of steps.
+    discount : float
+        gamma.
+    branching : int, optional
+        Successors per ``(s, a_H, a_R)``, in ``[1, S]``.
+    rng : numpy Generator or seed, optional
+        The randomness of everything above.
+
+    Returns
+    -------
+    CIRLGame
+        A simultaneous game.
+
     Examples
     --------
     >>> from pymc_birl.cirl import random_game
     >>> random_game(2, 2, 2, 3, rng=0).n_thetas
     3
     """
-    rng = np.random.default_rng(rng)
+    gen = np.random.default_rng(rng)
     n_s, n_h, n_r, n_k = (int(v) for v in (n_states, n_human_actions, n_robot_actions, n_thetas))
     if min(n_s, n_h, n_r, n_k) < 1:
         raise ValueError("all sizes must be positive")
@@ -550,15 +620,15 @@ def random_game(
         raise ValueError(f"branching must lie in [1, {n_s}], got {branching}")
     t = np.zeros((n_s, n_h, n_r, n_s))
     for idx in np.ndindex(n_s, n_h, n_r):
-        succ = rng.choice(n_s, size=branching, replace=False)
-        t[idx][succ] = rng.dirichlet(np.ones(branching))
-    r = rng.standard_normal((n_s, n_h, n_r, n_k))
-    prior = rng.dirichlet(np.ones(n_k))
+        succ = gen.choice(n_s, size=branching, replace=False)
+        t[idx][succ] = gen.dirichlet(np.ones(branching))
+    r = gen.standard_normal((n_s, n_h, n_r, n_k))
+    prior = gen.dirichlet(np.ones(n_k))
     return CIRLGame(t, r, prior=prior, horizon=horizon, discount=discount)
 
 
 # ---------------------------------------------------------------------- validation
-def _check_transitions(transitions: Any) -> np.ndarray:
+def _check_transitions(transitions: ArrayLike) -> np.ndarray:
     t = np.asarray(transitions, dtype=float)
     if t.ndim != 4 or t.shape[0] != t.shape[3]:
         raise ValueError(f"transitions must have shape (S, A_H, A_R, S); got {t.shape}")
@@ -593,7 +663,7 @@ def _check_rows(rows: np.ndarray, name: str) -> None:
         raise ValueError(f"{name} row for action {a} sums to {sums[a]:.12g}, not 1")
 
 
-def _check_distribution(dist: Any, n: int, name: str) -> np.ndarray:
+def _check_distribution(dist: ArrayLike | None, n: int, name: str) -> np.ndarray:
     if dist is None:
         return np.full(n, 1.0 / n)
     p = np.asarray(dist, dtype=float)
@@ -609,7 +679,7 @@ def _check_distribution(dist: Any, n: int, name: str) -> np.ndarray:
     return p / total
 
 
-def _check_thetas(thetas: Any, n_k: int) -> np.ndarray:
+def _check_thetas(thetas: ArrayLike | None, n_k: int) -> np.ndarray:
     if thetas is None:
         return np.arange(n_k, dtype=float)
     th = np.asarray(thetas)
@@ -618,7 +688,7 @@ def _check_thetas(thetas: Any, n_k: int) -> np.ndarray:
     return th
 
 
-def _check_mask(mask: Any, n_s: int, n_a: int, name: str) -> np.ndarray:
+def _check_mask(mask: ArrayLike | None, n_s: int, n_a: int, name: str) -> np.ndarray:
     if mask is None:
         return np.ones((n_s, n_a), dtype=bool)
     m = np.asarray(mask)
@@ -631,7 +701,7 @@ def _check_mask(mask: Any, n_s: int, n_a: int, name: str) -> np.ndarray:
     return m
 
 
-def _check_index(idx: Any, n: int, name: str) -> int | None:
+def _check_index(idx: int | None, n: int, name: str) -> int | None:
     if idx is None:
         return None
     i = int(idx)
@@ -640,10 +710,10 @@ def _check_index(idx: Any, n: int, name: str) -> int | None:
     return i
 
 
-def _check_labels(labels: Any, n: int, name: str) -> tuple[Any, ...] | None:
+def _check_labels(labels: Sequence[Hashable] | None, n: int, name: str) -> tuple[Any, ...] | None:
     if labels is None:
         return None
-    labels = tuple(tuple(v) if isinstance(v, list) else v for v in labels)
-    if len(labels) != n:
-        raise ValueError(f"{name} must have {n} entries, got {len(labels)}")
-    return labels
+    out = tuple(tuple(v) if isinstance(v, list) else v for v in labels)
+    if len(out) != n:
+        raise ValueError(f"{name} must have {n} entries, got {len(out)}")
+    return out

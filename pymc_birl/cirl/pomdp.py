@@ -14,10 +14,12 @@ the state *before* the step. The usual factored form is the special case
 from __future__ import annotations
 
 import logging
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.cirl.pruning import prune_vectors
 
@@ -43,7 +45,9 @@ class POMDP:
     horizon : int, optional
         Number of steps; None for an infinite horizon.
     initial_belief : array_like, shape (n,)
+        The belief ``b0`` at the first step.
     state_labels, action_labels, observation_labels : sequence, optional
+        Labels for printing (default ``0, 1, ...``).
     info : dict, optional
         Free-form metadata (the CIRL reductions record how states, actions and observations
         are indexed).
@@ -65,15 +69,15 @@ class POMDP:
 
     def __init__(
         self,
-        dynamics: Any,
-        rewards: Any,
+        dynamics: ArrayLike,
+        rewards: ArrayLike,
         *,
         discount: float,
         horizon: int | None,
-        initial_belief: Any,
-        state_labels: Any = None,
-        action_labels: Any = None,
-        observation_labels: Any = None,
+        initial_belief: ArrayLike,
+        state_labels: Sequence[Hashable] | None = None,
+        action_labels: Sequence[Hashable] | None = None,
+        observation_labels: Sequence[Hashable] | None = None,
         info: dict[str, Any] | None = None,
     ) -> None:
         p = np.asarray(dynamics, dtype=float)
@@ -135,13 +139,45 @@ class POMDP:
         self.info = dict(info or {})
 
     def model_at(self, t: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """``(dynamics, rewards)`` of step ``t``: shapes (n, A, n, O) and (n, A)."""
+        """``(dynamics, rewards)`` of step ``t``: shapes (n, A, n, O) and (n, A).
+
+        Parameters
+        ----------
+        t : int
+            The step (ignored unless the model is time-varying).
+
+        Returns
+        -------
+        dynamics : ndarray, shape (n, A, n, O)
+            ``P(s', o | s, a)`` at step ``t``.
+        rewards : ndarray, shape (n, A)
+            ``R(s, a)`` at step ``t``.
+        """
         if self.time_varying:
             return self.dynamics[t], self.rewards[t]
         return self.dynamics, self.rewards
 
-    def update_belief(self, belief: Any, action: int, observation: int, t: int = 0) -> np.ndarray:
-        """``b'(s') ∝ sum_s b(s) P(s', o | s, a)``; an impossible observation keeps ``b``."""
+    def update_belief(
+        self, belief: ArrayLike, action: int, observation: int, t: int = 0
+    ) -> np.ndarray:
+        """``b'(s') ∝ sum_s b(s) P(s', o | s, a)``; an impossible observation keeps ``b``.
+
+        Parameters
+        ----------
+        belief : array_like, shape (n,)
+            ``b``.
+        action : int
+            ``a``.
+        observation : int
+            ``o``.
+        t : int
+            The step (for time-varying models).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ``b'`` (a copy of ``b`` when ``o`` is impossible).
+        """
         p, _ = self.model_at(t)
         b = np.asarray(belief, dtype=float)
         post = b @ p[:, action, :, observation]
@@ -150,8 +186,23 @@ class POMDP:
             return b.copy()
         return post / total
 
-    def observation_probabilities(self, belief: Any, action: int, t: int = 0) -> np.ndarray:
-        """``P(o | b, a)``, shape (O,)."""
+    def observation_probabilities(self, belief: ArrayLike, action: int, t: int = 0) -> np.ndarray:
+        """``P(o | b, a)``, shape (O,).
+
+        Parameters
+        ----------
+        belief : array_like, shape (n,)
+            ``b``.
+        action : int
+            ``a``.
+        t : int
+            The step (for time-varying models).
+
+        Returns
+        -------
+        ndarray, shape (O,)
+            The probability of each observation.
+        """
         p, _ = self.model_at(t)
         return np.einsum("s,sto->o", np.asarray(belief, dtype=float), p[:, action])
 
@@ -169,6 +220,8 @@ class POMDPSolution:
 
     Attributes
     ----------
+    pomdp : POMDP
+        The POMDP solved.
     alphas : list of ndarray
         ``alphas[t]`` has shape (m_t, n): the value from step ``t`` on is
         ``max_i b . alphas[t][i]``. Infinite-horizon solutions have one entry.
@@ -186,21 +239,59 @@ class POMDPSolution:
     def _stage(self, t: int) -> int:
         return 0 if len(self.alphas) == 1 else t
 
-    def value_at(self, belief: Any, t: int = 0) -> float:
-        """``V_t(b) = max_alpha b . alpha``."""
+    def value_at(self, belief: ArrayLike, t: int = 0) -> float:
+        """``V_t(b) = max_alpha b . alpha``.
+
+        Parameters
+        ----------
+        belief : array_like, shape (n,)
+            ``b``.
+        t : int
+            The step (ignored by infinite-horizon solutions).
+
+        Returns
+        -------
+        float
+            ``V_t(b)``.
+        """
         b = np.asarray(belief, dtype=float)
         return float((self.alphas[self._stage(t)] @ b).max())
 
-    def action(self, belief: Any, t: int = 0) -> int:
-        """The optimal first action at belief ``b`` and step ``t``."""
+    def action(self, belief: ArrayLike, t: int = 0) -> int:
+        """The optimal first action at belief ``b`` and step ``t``.
+
+        Parameters
+        ----------
+        belief : array_like, shape (n,)
+            ``b``.
+        t : int
+            The step (ignored by infinite-horizon solutions).
+
+        Returns
+        -------
+        int
+            The first action of the best vector at ``b``.
+        """
         b = np.asarray(belief, dtype=float)
         k = self._stage(t)
         return int(self.actions[k][int(np.argmax(self.alphas[k] @ b))])
 
-    def q_values(self, belief: Any, t: int = 0) -> np.ndarray:
+    def q_values(self, belief: ArrayLike, t: int = 0) -> np.ndarray:
         """``Q_t(b, a) = b . R_a + gamma sum_o P(o | b, a) V_{t+1}(b'_{a,o})``, shape (A,).
 
         One step of lookahead on the solution's values (``V = 0`` after the horizon).
+
+        Parameters
+        ----------
+        belief : array_like, shape (n,)
+            ``b``.
+        t : int
+            The step.
+
+        Returns
+        -------
+        ndarray, shape (A,)
+            ``Q_t(b, a)`` of each action.
         """
         pomdp = self.pomdp
         b = np.asarray(belief, dtype=float)
@@ -315,7 +406,7 @@ def pomdp_value_iteration(
 
 def pomdp_point_based(
     pomdp: POMDP,
-    beliefs: Any = None,
+    beliefs: ArrayLike | None = None,
     *,
     n_beliefs: int = 64,
     horizon: int | None = None,
@@ -335,10 +426,16 @@ def pomdp_point_based(
     beliefs : array_like, shape (m, n), optional
         The belief set; by default the initial belief, the corners of the simplex and
         beliefs reached by random exploration from the initial belief (``n_beliefs`` in all).
+    n_beliefs : int
+        The size of the default belief set.
     horizon : int, optional
         Finite-horizon backups for that many steps (default ``pomdp.horizon``). For an
         infinite horizon, backups repeat until the values at the beliefs change by less than
         ``tol`` (or ``max_iter`` sweeps).
+    tol : float
+        Convergence tolerance of the infinite-horizon sweeps (scaled by ``1 - gamma``).
+    max_iter : int
+        The most infinite-horizon sweeps.
     rng : numpy Generator or seed, optional
         For the default belief set.
 
@@ -349,26 +446,27 @@ def pomdp_point_based(
     n = pomdp.n_states
     if beliefs is None:
         beliefs = _explore_beliefs(pomdp, n_beliefs, np.random.default_rng(rng))
-    beliefs = np.atleast_2d(np.asarray(beliefs, dtype=float))
-    if beliefs.shape[1] != n:
-        raise ValueError(f"beliefs must have shape (m, {n}), got {beliefs.shape}")
-    if np.any(beliefs < 0) or np.any(np.abs(beliefs.sum(axis=1) - 1) > 1e-8):
+    points = np.atleast_2d(np.asarray(beliefs, dtype=float))
+    if points.shape[1] != n:
+        raise ValueError(f"beliefs must have shape (m, {n}), got {points.shape}")
+    if np.any(points < 0) or np.any(np.abs(points.sum(axis=1) - 1) > 1e-8):
         raise ValueError("beliefs must be rows of probabilities")
-    finite = horizon is not None or pomdp.horizon is not None
     h = horizon if horizon is not None else pomdp.horizon
     nxt = np.zeros((1, n))
-    if finite:
-        alphas, actions, stats = [None] * h, [None] * h, [None] * h
+    if h is not None:  # a finite horizon
+        alphas: list[np.ndarray] = [None] * h  # type: ignore[list-item]
+        actions: list[np.ndarray] = [None] * h  # type: ignore[list-item]
+        stats: list[dict[str, int]] = [None] * h  # type: ignore[list-item]
         for t in range(h - 1, -1, -1):
-            v, a = _point_backup(pomdp, beliefs, nxt, t)
+            v, a = _point_backup(pomdp, points, nxt, t)
             alphas[t], actions[t] = v, a
-            stats[t] = {"n_generated": int(beliefs.shape[0]), "n_kept": int(v.shape[0])}
+            stats[t] = {"n_generated": int(points.shape[0]), "n_kept": int(v.shape[0])}
             nxt = v
         return POMDPSolution(pomdp, alphas, actions, stats)
-    old = np.zeros(beliefs.shape[0])
+    old = np.zeros(points.shape[0])
     for it in range(1, max_iter + 1):
-        v, a = _point_backup(pomdp, beliefs, nxt, 0)
-        vals = (beliefs @ v.T).max(axis=1)
+        v, a = _point_backup(pomdp, points, nxt, 0)
+        vals = (points @ v.T).max(axis=1)
         nxt = v
         if np.abs(vals - old).max() < tol * (1 - pomdp.discount):
             _log.debug("PBVI converged after %d sweeps", it)

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import functools
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.cirl.pomdp import POMDP
 
@@ -32,6 +33,8 @@ except ImportError:  # pragma: no cover - exercised only without pomdp-py
     pomdp_py = None
 
 __all__ = ["make_agent", "plan_online", "OnlineRobot"]
+
+Algorithm = Literal["pouct", "pomcp"]
 
 
 def _require() -> None:
@@ -189,13 +192,13 @@ def _belief(
 
 def make_agent(
     pomdp: POMDP,
-    belief: Any = None,
+    belief: ArrayLike | None = None,
     *,
     t: int = 0,
-    algorithm: str = "pouct",
+    algorithm: Algorithm = "pouct",
     n_particles: int = 1000,
     rng: np.random.Generator | int | None = None,
-) -> Any:
+) -> pomdp_py.Agent:
     """A ``pomdp_py.Agent`` for a :class:`~pymc_birl.cirl.POMDP`.
 
     Parameters
@@ -207,20 +210,27 @@ def make_agent(
         The current step (time-varying and finite-horizon models).
     algorithm : {"pouct", "pomcp"}
         ``"pouct"`` gets an exact histogram belief, ``"pomcp"`` ``n_particles`` particles.
+    n_particles : int
+        The number of particles for ``"pomcp"``.
     rng : numpy Generator or seed, optional
         For the models' sampling.
+
+    Returns
+    -------
+    pomdp_py.Agent
+        With the belief, a uniformly random rollout policy and the POMDP's models.
     """
     m = _models()
     if algorithm not in ("pouct", "pomcp"):
         raise ValueError(f"algorithm must be 'pouct' or 'pomcp', got {algorithm!r}")
-    rng = np.random.default_rng(rng)
+    gen = np.random.default_rng(rng)
     b = pomdp.initial_belief if belief is None else np.asarray(belief, dtype=float)
     if b.shape != (pomdp.n_states,) or np.any(b < 0) or abs(b.sum() - 1) > 1e-8:
         raise ValueError(f"belief must be a distribution of shape ({pomdp.n_states},)")
     return pomdp_py.Agent(
-        _belief(pomdp, b, int(t), algorithm, n_particles, rng),
-        m.Policy(pomdp.n_actions, rng),
-        m.Transition(pomdp, rng),
+        _belief(pomdp, b, int(t), algorithm, n_particles, gen),
+        m.Policy(pomdp.n_actions, gen),
+        m.Transition(pomdp, gen),
         m.ObservationModel(),
         m.Reward(pomdp),
     )
@@ -228,10 +238,10 @@ def make_agent(
 
 def plan_online(
     pomdp: POMDP,
-    belief: Any = None,
+    belief: ArrayLike | None = None,
     *,
     t: int = 0,
-    algorithm: str = "pouct",
+    algorithm: Algorithm = "pouct",
     num_sims: int = 2000,
     max_depth: int | None = None,
     exploration_const: float | None = None,
@@ -243,10 +253,13 @@ def plan_online(
     Parameters
     ----------
     pomdp : POMDP
+        The POMDP to plan in.
     belief : array_like, shape (n,), optional
+        The current belief (default: the initial belief).
     t : int
         The current step.
     algorithm : {"pouct", "pomcp"}
+        See :func:`make_agent`.
     num_sims : int
         Simulations per decision (default 2000).
     max_depth : int, optional
@@ -257,6 +270,7 @@ def plan_online(
     n_particles : int
         Particles for POMCP.
     rng : numpy Generator or seed, optional
+        For the models' sampling.
 
     Returns
     -------
@@ -307,6 +321,7 @@ class OnlineRobot:
     0
     """
 
+    # the keywords of plan_online, of different types
     def __init__(self, pomdp: POMDP, **plan_kwargs: Any) -> None:
         self.pomdp = pomdp
         self.belief = pomdp.initial_belief.copy()
@@ -314,11 +329,25 @@ class OnlineRobot:
         self.plan_kwargs = plan_kwargs
 
     def act(self) -> int:
-        """Plan at the current belief and return the action."""
+        """Plan at the current belief and return the action.
+
+        Returns
+        -------
+        int
+            The action :func:`plan_online` chooses.
+        """
         return plan_online(self.pomdp, self.belief, t=self.t, **self.plan_kwargs)
 
     def observe(self, action: int, observation: int) -> None:
-        """Update the belief exactly with Bayes' rule and advance one step."""
+        """Update the belief exactly with Bayes' rule and advance one step.
+
+        Parameters
+        ----------
+        action : int
+            The robot's action just taken.
+        observation : int
+            What it observed (an observation index of the POMDP).
+        """
         step = self.t if self.pomdp.time_varying else 0
         self.belief = self.pomdp.update_belief(self.belief, action, observation, step)
         self.t += 1

@@ -9,9 +9,8 @@ proven necessary and, when it finds a witness belief, adding the best candidate 
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import linprog
 
 __all__ = ["prune_vectors", "pointwise_dominance_filter", "upper_envelope"]
@@ -19,17 +18,42 @@ __all__ = ["prune_vectors", "pointwise_dominance_filter", "upper_envelope"]
 _LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
-def upper_envelope(vectors: Any, beliefs: Any) -> np.ndarray:
-    """``max_alpha b @ alpha`` for each belief ``b`` (rows of ``beliefs``)."""
+def upper_envelope(vectors: ArrayLike, beliefs: ArrayLike) -> np.ndarray:
+    """``max_alpha b @ alpha`` for each belief ``b`` (rows of ``beliefs``).
+
+    Parameters
+    ----------
+    vectors : array_like, shape (n, d)
+        Alpha vectors.
+    beliefs : array_like, shape (m, d) or (d,)
+        Beliefs.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        The value of the best vector at each belief.
+    """
     v = np.asarray(vectors, dtype=float)
     b = np.atleast_2d(np.asarray(beliefs, dtype=float))
     return (b @ v.T).max(axis=1)
 
 
-def pointwise_dominance_filter(vectors: Any, *, tol: float = 1e-10) -> np.ndarray:
+def pointwise_dominance_filter(vectors: ArrayLike, *, tol: float = 1e-10) -> np.ndarray:
     """Indices of the vectors not weakly dominated, entry by entry, by another one.
 
     Of (near-)duplicates the first is kept. ``tol`` is relative to ``max(1, max |v|)``.
+
+    Parameters
+    ----------
+    vectors : array_like, shape (n, d)
+        Alpha vectors.
+    tol : float
+        Relative slack of the comparisons.
+
+    Returns
+    -------
+    ndarray of int
+        Sorted indices of the vectors kept.
 
     Examples
     --------
@@ -121,7 +145,7 @@ def _hull_2d(v: np.ndarray, atol: float) -> np.ndarray:
     return np.asarray(hull, dtype=np.int64)
 
 
-def prune_vectors(vectors: Any, *, tol: float = 1e-10) -> np.ndarray:
+def prune_vectors(vectors: ArrayLike, *, tol: float = 1e-10) -> np.ndarray:
     """Indices of a minimal subset of ``vectors`` with the same upper envelope.
 
     Parameters

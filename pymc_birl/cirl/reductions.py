@@ -17,9 +17,9 @@ like the first available one, so the action sets of the POMDP can be state-indep
 from __future__ import annotations
 
 import itertools
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pymc_birl.cirl.game import CIRLGame
 from pymc_birl.cirl.pomdp import POMDP
@@ -106,7 +106,7 @@ def coordination_pomdp(game: CIRLGame, *, max_actions: int = 100_000) -> POMDP:
 
 
 def check_human_policy(
-    game: CIRLGame, human_policy: Any, *, horizon: int | None = None
+    game: CIRLGame, human_policy: ArrayLike, *, horizon: int | None = None
 ) -> np.ndarray:
     """Validate a human policy ``pi_H(a_H | s, theta)``, stationary or time-indexed.
 
@@ -153,7 +153,7 @@ def check_human_policy(
     return pi
 
 
-def robot_pomdp(game: CIRLGame, human_policy: Any) -> POMDP:
+def robot_pomdp(game: CIRLGame, human_policy: ArrayLike) -> POMDP:
     """The robot's POMDP when the human follows a fixed policy.
 
     Parameters
