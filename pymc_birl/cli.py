@@ -7,6 +7,7 @@ import logging
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,16 +29,40 @@ def run_demo(
     beta: float = 5.0,
     random_seed: int = 0,
     progressbar: bool = True,
-) -> dict:
+) -> dict[str, Any]:
     """Simulate an expert in a gridworld, sample the BIRL posterior with NUTS, report it.
 
-    Returns a dict with the InferenceData, the summary table, the action-match rate of the
-    posterior-mean reward's greedy policy and the paths written.
+    The posterior comes from :func:`pymc_birl.inference.fit` with ``method="nuts"`` (PyMC's
+    NUTS on the numba backend), like ``BIRL.fit(method="nuts")``.
+
+    Parameters
+    ----------
+    output_dir : str or Path
+        Where the netcdf file and the plots are written (created if missing).
+    n_rows, n_cols : int
+        The gridworld's size; the goal is the bottom-right cell, a penalty the centre.
+    draws, tune, chains : int
+        NUTS settings (chains run one after another).
+    n_trajectories, horizon : int
+        The simulated demonstrations.
+    beta : float
+        The expert's rationality, which the model also assumes.
+    random_seed : int
+        For the demonstrations and the sampler.
+    progressbar : bool
+
+    Returns
+    -------
+    dict
+        ``"idata"`` (InferenceData), ``"summary"`` (the ArviZ summary of the reward),
+        ``"match"`` (the share of states where the posterior-mean reward's greedy policy is
+        optimal for the true reward), ``"seconds"`` (sampling time), ``"mdp"``,
+        ``"demonstrations"`` and ``"paths"`` (the files written, by kind).
     """
     import arviz as az
-    import pymc as pm
 
     from pymc_birl import build_birl_model, envs, simulate_demonstrations
+    from pymc_birl.inference import fit
     from pymc_birl.mdp.planning import greedy_policy, policy_iteration
 
     out = Path(output_dir)
@@ -59,15 +84,17 @@ def run_demo(
     model = build_birl_model(mdp, demos, beta=beta)
     start = time.perf_counter()
     # small dense solves: one BLAS thread is much faster than two competing ones
-    with threadpool_limits(1), model:
-        idata = pm.sample(
-            draws,
+    with threadpool_limits(1):
+        # the package's one inference path, with its defaults for PyMC's NUTS
+        idata = fit(
+            model,
+            method="nuts",
+            draws=draws,
             tune=tune,
             chains=chains,
             cores=1,
             random_seed=random_seed,
             progressbar=progressbar,
-            idata_kwargs={"log_likelihood": True},
         )
     elapsed = time.perf_counter() - start
     summary = az.summary(idata, var_names=["reward"])
@@ -139,7 +166,18 @@ def _demo_command(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``pymc-birl`` console script."""
+    """Entry point of the ``pymc-birl`` console script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     parser = argparse.ArgumentParser(
         prog="pymc-birl",
         description="Bayesian inverse reinforcement learning with PyMC.",

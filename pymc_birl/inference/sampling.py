@@ -339,7 +339,8 @@ def _mcmc_defaults(model: pm.Model, method: str, opts: dict[str, Any]) -> None:
         if nuts_kwargs:
             opts["nuts_sampler_kwargs"] = nuts_kwargs
     elif method == "nuts":
-        # PyMC's NUTS on the native numba Op: several times faster per gradient
+        # PyMC's NUTS on the native numba Op: several times faster per gradient than the C
+        # backend, where the solver runs in Python (benchmarks/bench_backends.py)
         opts["compile_kwargs"] = pymc_compile_kwargs(opts.get("compile_kwargs"))
     elif "step" not in opts:
         # The step is built only when none is given: building one compiles the logp. PyMC's
