@@ -336,8 +336,8 @@ def _dataclass_fields(cls: ast.ClassDef) -> list[str]:
                 )
             ):
                 continue  # field(init=False): not a constructor parameter
-            if node.target.id.startswith("_") and "dataclass_state" in _decorator_names(cls):
-                continue
+            if node.target.id.startswith("_"):
+                continue  # a private field (a cache, a state slot): not part of the API
             fields.append(node.target.id)
     return fields
 
