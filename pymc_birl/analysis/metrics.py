@@ -353,7 +353,7 @@ def policy_loss(
     true_reward : array_like
         Any reward :func:`pymc_birl.mdp.planning.reward_matrix` accepts.
     ord : float
-        The order of the vector norm (:func:`numpy.linalg.norm`).
+        The order of the vector norm (``numpy.linalg.norm``).
 
     Returns
     -------

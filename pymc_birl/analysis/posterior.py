@@ -26,7 +26,6 @@ if TYPE_CHECKING:  # arviz is slow to import, and only the hints need it here
     from arviz import InferenceData
 
 __all__ = [
-    "Posterior",
     "reward_draws",
     "posterior_mean_reward",
     "policy_dataarray",
@@ -38,7 +37,8 @@ __all__ = [
 
 _log = logging.getLogger("pymc_birl")
 
-#: What every analysis function accepts as a posterior (see :func:`reward_draws`).
+# What every analysis function accepts as a posterior (see reward_draws), for the hints. Not
+# in __all__: a type alias is not API to document, and the string keeps arviz unimported.
 Posterior: TypeAlias = "InferenceData | xr.Dataset | xr.DataArray | ArrayLike"
 
 _SAMPLE_DIMS = ("chain", "draw", "sample")

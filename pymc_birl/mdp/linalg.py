@@ -43,7 +43,7 @@ class PolicyFactor:
     p_pi : ndarray or scipy.sparse matrix, shape (S, S)
         The policy's state-to-state transitions (terminal rows zero).
     discount : float
-        gamma. Sparse ``p_pi`` with more than :data:`DENSE_LU_MAX_STATES` states gets a
+        gamma. Sparse ``p_pi`` with more than ``DENSE_LU_MAX_STATES`` states gets a
         SuperLU factorisation, anything else a dense LAPACK LU.
     """
 
