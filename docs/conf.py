@@ -49,8 +49,9 @@ numpydoc_class_members_toctree = False
 def _api_context() -> dict:
     """What the autosummary templates need beyond the defaults.
 
-    ``api.md`` is the one list of what is documented: its autosummary entries are top-level
-    names (``TabularMDP``) and modules (``planning``). An object is documented once, at the
+    ``api.md`` (the public API) and ``internals.md`` (for contributors) are the one list of
+    what is documented: their autosummary entries are top-level names (``TabularMDP``) and
+    modules (``mdp.planning``), relative to ``pymc_birl``. An object is documented once, at the
     first public name found for it (top-level names, then modules, parents before children);
     a module page lists a re-exported object with a link to that page (``api_aliases``)
     instead of a second copy. ``api_constants`` are the ``__all__`` entries that are neither
@@ -61,7 +62,9 @@ def _api_context() -> dict:
     import re
     from pathlib import Path
 
-    entries = re.findall(r"^ {3}([\w.]+)$", (Path(__file__).parent / "api.md").read_text(), re.M)
+    here = Path(__file__).parent
+    pages = [(here / page).read_text() for page in ("api.md", "internals.md")]
+    entries = [e for text in pages for e in re.findall(r"^ {3}([\w.]+)$", text, re.M)]
     modules, owner = [], {}
     for entry in entries:
         try:
@@ -83,7 +86,16 @@ def _api_context() -> dict:
                     aliases.setdefault(modname, {})[name] = full
             else:
                 constants.setdefault(modname, []).append(name)
-    return {"api_constants": constants, "api_aliases": aliases}
+    # A short name that exactly one documented object has: what a docstring's module-relative
+    # reference (``:func:`fit``` in pymc_birl.inference.sampling) means when the page it is
+    # rendered on (pymc_birl.sample) has another current module.
+    short: dict[str, set[str]] = {}
+    documented = list(owner.values())
+    documented += [f"{m}.{n}" for m, names in constants.items() for n in names]
+    for full in documented:
+        short.setdefault(full.rsplit(".", 1)[-1], set()).add(full)
+    unique = {name: fulls.pop() for name, fulls in short.items() if len(fulls) == 1}
+    return {"api_constants": constants, "api_aliases": aliases, "api_unique_names": unique}
 
 
 autosummary_context = _api_context()
@@ -178,7 +190,8 @@ def _process_docstring(app, what, name, obj, options, lines) -> None:
 
 def _resolve_alias(app, env, node, contnode):
     """A reference to a re-exported name (``pymc_birl.ops.q_star_op.q_star``, or ``q_star`` inside
-    :mod:`pymc_birl.ops.q_star_op`) resolves to the page of the name it is documented under."""
+    :mod:`pymc_birl.ops.q_star_op`) resolves to the page of the name it is documented under;
+    so does a bare name that only one documented object has (``fit``, ``ConvergenceError``)."""
     if node.get("refdomain") != "py":
         return None
     aliases = {
@@ -188,6 +201,9 @@ def _resolve_alias(app, env, node, contnode):
     }
     target = node["reftarget"].lstrip("~.")
     module = node.get("py:module") or ""
+    unique = autosummary_context["api_unique_names"]
+    if "." not in target and target in unique:
+        aliases[target] = unique[target]
     for candidate in (target, f"{module}.{target}"):
         if candidate in aliases:
             py = env.domains["py"]
