@@ -14,7 +14,13 @@ from pymc.step_methods.compound import Competence, StepMethodState
 from pymc.step_methods.state import dataclass_state
 from pymc.util import get_value_vars_from_user_vars
 
-from pymc_birl.ops import q_star_op as _op
+from pymc_birl.ops.warm_start import (
+    SolverStats,
+    WarmStartToken,
+    last_solver_stats,
+    restore_warm_start,
+    save_warm_start,
+)
 
 __all__ = ["PolicyWalk"]
 
@@ -61,7 +67,17 @@ class PolicyWalk(ArrayStepShared):
     the algorithm's own. Other free variables of the model (``beta``) may be sampled by
     another step method in a compound step. Sampler statistics: ``accept`` (acceptance
     probability of the step), ``accepted``, ``pi_iterations`` (policy-evaluation rounds of
-    the proposal's solve; 1 means the current policy stayed optimal), ``policy_changed``.
+    the proposal's solve; 1 means the current policy stayed optimal; 0 when the proposal
+    left the box and nothing was solved), ``policy_changed`` (the proposal's optimal policy
+    differs from the current state's). With a state-action reward the numba solver first
+    takes one greedy step with the current values and the proposal's reward (with a state
+    reward that step never changes an action), which can save or cost an evaluation: there
+    ``pi_iterations`` counts evaluations, and 1 no longer always means an unchanged policy.
+
+    The warm start and the statistics go through :mod:`pymc_birl.ops.warm_start`, so they
+    work the same whichever backend ``compile_kwargs`` selects (C by default, numba with
+    ``{"mode": "NUMBA"}``). On JAX, which keeps no warm start, every solve starts cold and
+    ``pi_iterations`` and ``policy_changed`` stay 0 and False.
 
     Examples
     --------
@@ -150,7 +166,7 @@ class PolicyWalk(ArrayStepShared):
             np.int64
         )
         self.current_logp = np.nan
-        self.warm: dict | None = None
+        self.warm: WarmStartToken | None = None
         self._last_value: np.ndarray | None = None
         self._current_policy: np.ndarray | None = None
         self.n_steps = 0
@@ -166,9 +182,15 @@ class PolicyWalk(ArrayStepShared):
         reward = self.grid_values(index).reshape(self._shape)
         return np.asarray(self._to_value(reward), dtype=float).ravel()
 
-    def _eval(self, index: np.ndarray) -> tuple[float, Any]:
+    def _eval(self, index: np.ndarray) -> tuple[float, SolverStats | None]:
+        """The log density at grid ``index`` and the statistics of its solve (None if none
+        ran: a backend without statistics, or a point where nothing was solved)."""
+        before = last_solver_stats()
         logp = float(self._logp(self._value_of(index)))
-        return logp, _op.last_solution()
+        stats = last_solver_stats()
+        if stats is None or (before is not None and stats.forward_calls == before.forward_calls):
+            return logp, None
+        return logp, stats
 
     # ------------------------------------------------------------------ the step
     def astep(self, q0: RaveledVars) -> tuple[RaveledVars, list[dict]]:
@@ -184,33 +206,34 @@ class PolicyWalk(ArrayStepShared):
             # state (this also resets the warm start to the current reward's policy).
             self.current_logp, sol = self._eval(self.index)
             self._current_policy = None if sol is None else sol.policy
-            self.warm = _op.warm_start_state()
+            self.warm = save_warm_start()
         dim = int(self.rng.integers(self.index.size))
         step = 1 if self.rng.random() < 0.5 else -1
         proposal = self.index.copy()
         proposal[dim] += step
         stats = {"accept": 0.0, "accepted": False, "pi_iterations": 0, "policy_changed": False}
         if 0 <= proposal[dim] < self.n_cells:
-            _op.set_warm_start_state(self.warm or {})
+            # the proposal's solve starts from the current state's policy
+            restore_warm_start(self.warm)
             logp_new, sol = self._eval(proposal)
             log_ratio = logp_new - self.current_logp
             accept_prob = float(np.exp(min(0.0, log_ratio))) if np.isfinite(log_ratio) else 0.0
             stats["accept"] = accept_prob
             if sol is not None:
-                stats["pi_iterations"] = int(sol.n_iter)
+                stats["pi_iterations"] = int(sol.iterations)
                 stats["policy_changed"] = self._current_policy is not None and not (
                     np.array_equal(sol.policy, self._current_policy)
                 )
             if self.rng.random() < accept_prob:
                 self.index = proposal
                 self.current_logp = logp_new
-                self.warm = _op.warm_start_state()
+                self.warm = save_warm_start()
                 self._current_policy = None if sol is None else sol.policy
                 stats["accepted"] = True
                 self.n_accepted += 1
             else:
                 # back to the current state's policy for the next proposal
-                _op.set_warm_start_state(self.warm or {})
+                restore_warm_start(self.warm)
         self.n_steps += 1
         stats["logp"] = self.current_logp
         self._last_value = self._value_of(self.index)

@@ -28,10 +28,15 @@ import pytensor.tensor as pt
 from pytensor.gradient import DisconnectedType, grad_not_implemented
 from pytensor.graph.basic import Apply
 from pytensor.graph.op import Op
+from pytensor.tensor import TensorLike
+from pytensor.tensor.variable import TensorVariable
 
-from pymc_birl.mdp.planning import boltzmann_policy, soft_values
+from pymc_birl.mdp.linalg import PolicyFactor, policy_matrix_of_actions
+from pymc_birl.mdp.planning import soft_values
 from pymc_birl.mdp.tabular import TabularMDP
+from pymc_birl.ops import warm_start
 from pymc_birl.ops.solver import BellmanSolution, implicit_vjp, solve_bellman
+from pymc_birl.ops.warm_start import SolverStats
 
 __all__ = ["q_star", "QStar", "QStarGrad"]
 
@@ -39,7 +44,7 @@ Bellman = Literal["hard", "soft"]
 
 
 class _ThreadCache(threading.local):
-    """Warm starts and recent solutions, one set per thread.
+    """Warm starts and the last solution, one set per thread.
 
     A cache shared between threads (nutpie runs chains as threads) races and can hand a
     chain another chain's solution, so each thread keeps its own.
@@ -48,44 +53,69 @@ class _ThreadCache(threading.local):
     def __init__(self) -> None:
         # keyed by the Apply node (weakly: a compiled function that is gone frees its entry)
         self.warm: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        self.recent: deque[tuple[Any, BellmanSolution]] = deque(maxlen=8)
+        self.last: tuple[QStar, BellmanSolution, bool] | None = None
+        self.calls: dict[QStar, int] = {}
+        # LU factors of the last policies, for the gradient: it factorises the policy it is
+        # given, and an identical matrix gives an identical factor, so a hit only saves time
+        self.factors: deque[tuple[Any, float, bytes, PolicyFactor]] = deque(maxlen=4)
 
 
 _CACHE = _ThreadCache()
 
 
+class _CWarmStart:
+    """The C backend's side of :mod:`pymc_birl.ops.warm_start` (this thread's solutions)."""
+
+    def save(self) -> dict:
+        # the solutions are never modified once stored, so the dict is a copy
+        return dict(_CACHE.warm)
+
+    def restore(self, saved: object | None) -> None:
+        _CACHE.warm.clear()
+        if saved:
+            _CACHE.warm.update(saved)  # keys are nodes, held weakly again
+
+    def clear(self) -> None:
+        _CACHE.warm.clear()
+        _CACHE.factors.clear()
+        _CACHE.last = None
+
+    def last_stats(self) -> SolverStats | None:
+        if _CACHE.last is None:
+            return None
+        op, sol, warm = _CACHE.last
+        return SolverStats(
+            backend="c",
+            bellman=op.bellman,
+            iterations=int(sol.n_iter),
+            policy=sol.policy.copy(),
+            warm=warm,
+            forward_calls=_CACHE.calls.get(op, 0),
+        )
+
+
+def _saved_policies(saved: object) -> tuple[np.ndarray, ...]:
+    return tuple(sol.policy.copy() for sol in dict(saved).values())
+
+
+warm_start.register_backend("c", _CWarmStart(), _saved_policies)
+
+
 def clear_cache() -> None:
-    """Forget this thread's warm starts (for benchmarks of cold calls)."""
-    _CACHE.warm.clear()
-    _CACHE.recent.clear()
-
-
-def warm_start_state() -> dict:
-    """This thread's warm starts, to be handed back with :func:`set_warm_start_state`.
-
-    PolicyWalk uses it to warm-start every proposal from the *current* state's policy, as
-    in the paper, even after a rejected proposal.
-    """
-    return dict(_CACHE.warm)
-
-
-def set_warm_start_state(state: dict) -> None:
-    """Restore warm starts saved by :func:`warm_start_state`."""
-    _CACHE.warm.clear()
-    _CACHE.warm.update(state)  # keys are nodes, held weakly again
-
-
-def last_solution() -> BellmanSolution | None:
-    """The most recent forward solution computed in this thread (for sampler statistics)."""
-    return _CACHE.recent[-1][1] if _CACHE.recent else None
+    """Forget this thread's warm starts (an alias of the C part of
+    :func:`pymc_birl.ops.warm_start.clear_warm_start`)."""
+    _CWarmStart().clear()
 
 
 class QStar(Op):
-    """Optimal Q-values of a tabular MDP as a differentiable pytensor Op.
+    """Optimal Q-values of a tabular MDP and their policy, as a pytensor Op.
 
     Use :func:`q_star` rather than this class. Inputs are ``reward (S, A)``, ``discount ()``,
     then ``beta ()`` for the soft operator, then ``transitions (S, A, S)`` when the dynamics
-    are a variable; the output is ``Q (S, A)``.
+    are a variable. Outputs are ``Q (S, A)``, differentiable, and the solution's policy
+    ``(S, A)`` (one-hot greedy for the hard operator, Boltzmann for the soft one), which
+    is not: the gradient Op takes it as an input, so that the gradient never needs to find
+    the forward solution in a cache.
     """
 
     __props__ = ("mdp", "bellman", "dynamic_transitions")
@@ -109,18 +139,25 @@ class QStar(Op):
         n_extra = (self.bellman == "soft") + self.dynamic_transitions
         if len(extra) != n_extra:
             raise TypeError(f"QStar expects {2 + n_extra} inputs, got {2 + len(extra)}")
-        out = pt.tensor(dtype="float64", shape=(self.mdp.n_states, self.mdp.n_actions))
-        return Apply(self, inputs, [out])
+        shape = (self.mdp.n_states, self.mdp.n_actions)
+        outputs = [pt.tensor(dtype="float64", shape=shape) for _ in range(2)]
+        return Apply(self, inputs, outputs)
 
     def infer_shape(self, fgraph, node, input_shapes):
-        return [(self.mdp.n_states, self.mdp.n_actions)]
+        shape = (self.mdp.n_states, self.mdp.n_actions)
+        return [shape, shape]
+
+    def connection_pattern(self, node):
+        # the policy output is not differentiable (piecewise constant for the hard operator;
+        # the soft operator's Boltzmann policy has a gradient, which this Op does not offer)
+        return [[True, False] for _ in node.inputs]
 
     def L_op(self, inputs, outputs, output_grads):
-        (g_q,) = output_grads
+        g_q = output_grads[0]
         if isinstance(g_q.type, DisconnectedType):
             return [pt.zeros_like(x) for x in inputs]
         grad_op = QStarGrad(self.mdp, self.bellman, self.dynamic_transitions)
-        grads = grad_op(*inputs, outputs[0], g_q)
+        grads = grad_op(*inputs, outputs[0], outputs[1], g_q)
         return list(grads) if isinstance(grads, list | tuple) else [grads]
 
     # ------------------------------------------------------------------ numerics
@@ -137,6 +174,7 @@ class QStar(Op):
             # A sampler wandered to an infinite reward: a NaN Q makes the log-density NaN,
             # which NUTS counts as a divergence and Metropolis rejects.
             output_storage[0][0] = np.full((n_s, n_a), np.nan)
+            output_storage[1][0] = np.full((n_s, n_a), np.nan)
             return
         _check_discount(discount)
         if self.bellman == "soft" and not beta > 0:
@@ -146,17 +184,45 @@ class QStar(Op):
         previous = _CACHE.warm.get(key)
         if previous is not None and previous.q.shape != reward.shape:
             previous = None
+        warm_start.note_solve("c")
         sol = solve_bellman(
             t_cont, discount, reward, bellman=self.bellman, beta=beta, previous=previous
         )
         # pytensor may overwrite outputs in place: the cache keeps its own copy.
         _CACHE.warm[key] = sol
-        _CACHE.recent.append((self, sol))
+        _CACHE.last = (self, sol, previous is not None)
+        _CACHE.calls[self] = _CACHE.calls.get(self, 0) + 1
+        if self.bellman == "hard":
+            _remember_factor(sol, discount)
         output_storage[0][0] = sol.q.copy()
+        output_storage[1][0] = sol.policy.copy()
+
+
+def _remember_factor(sol: BellmanSolution, discount: float) -> None:
+    """Keep the forward's LU factor if it is exactly the final policy's (not a low-rank
+    update of another's): the gradient would compute the same factor from the policy."""
+    factor = sol._factor
+    actions = np.argmax(sol.policy, axis=1)
+    if isinstance(factor, PolicyFactor) and np.array_equal(sol.base_actions, actions):
+        _CACHE.factors.append((sol.t_cont, discount, actions.tobytes(), factor))
+
+
+def _hard_factor(t_cont: Any, discount: float, actions: np.ndarray, n_a: int) -> PolicyFactor:
+    """The LU factor of ``I - gamma P_pi`` for a deterministic policy, as the forward
+    solver builds it (reused when the forward solve of this thread just built it)."""
+    key = actions.tobytes()
+    for t, d, k, factor in reversed(_CACHE.factors):
+        if t is t_cont and d == discount and k == key:
+            return factor
+    return PolicyFactor(policy_matrix_of_actions(t_cont, actions, n_a), discount)
 
 
 class QStarGrad(Op):
-    """Vector-Jacobian product of :class:`QStar` by the implicit function theorem."""
+    """Vector-Jacobian product of :class:`QStar` by the implicit function theorem.
+
+    Inputs are the forward inputs, then the forward's outputs ``Q`` and ``policy``, then the
+    cotangent of ``Q``; outputs are the cotangents of the forward inputs.
+    """
 
     __props__ = ("mdp", "bellman", "dynamic_transitions")
 
@@ -167,39 +233,36 @@ class QStarGrad(Op):
 
     def make_node(self, *inputs) -> Apply:
         inputs = [pt.as_tensor_variable(x).astype("float64") for x in inputs]
-        # outputs mirror the differentiable inputs (all but Q and its cotangent)
-        outputs = [x.type() for x in inputs[:-2]]
+        # outputs mirror the differentiable inputs (all but Q, the policy and Q's cotangent)
+        outputs = [x.type() for x in inputs[:-3]]
         return Apply(self, inputs, outputs)
 
     def infer_shape(self, fgraph, node, input_shapes):
-        return list(input_shapes[:-2])
+        return list(input_shapes[:-3])
 
     def grad(self, inputs, output_grads):
         return [grad_not_implemented(self, i, x) for i, x in enumerate(inputs)]
 
     def perform(self, node, inputs, output_storage):
-        *forward_inputs, q, g_q = inputs
+        *forward_inputs, q, policy, g_q = inputs
         reward, discount, beta, transitions = QStar._split(self, forward_inputs)
-        n_s, n_a = self.mdp.n_states, self.mdp.n_actions
+        n_s = self.mdp.n_states
         t_cont = continuation_matrix(self.mdp, transitions)
-        if not np.all(np.isfinite(q)):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(policy))):
             for storage, x in zip(output_storage, forward_inputs, strict=True):
                 storage[0] = np.full(np.shape(x), np.nan)
             return
-        sol = _find_solution(self, q, discount)
-        if sol is None:
-            # No cached forward solution (another thread, or an evicted one): rebuild the
-            # policy from Q itself; only the factorisation is redone, never the solve.
-            if self.bellman == "hard":
-                policy = np.zeros((n_s, n_a))
-                policy[np.arange(n_s), np.argmax(q, axis=1)] = 1.0
-                v = q.max(axis=1)
-            else:
-                policy = boltzmann_policy(q, beta)
-                v = soft_values(q, beta)
-            sol = BellmanSolution(
-                q=q, v=v, policy=policy, n_iter=0, t_cont=t_cont, discount=discount
-            )
+        rows = np.arange(n_s)
+        if self.bellman == "hard":
+            actions = np.argmax(policy, axis=1)
+            v = q[rows, actions]
+            factor = _hard_factor(t_cont, discount, actions, self.mdp.n_actions)
+        else:
+            v = soft_values(q, beta)
+            factor = None  # built from the policy by BellmanSolution.factor
+        sol = BellmanSolution(
+            q=q, v=v, policy=policy, n_iter=0, t_cont=t_cont, discount=discount, _factor=factor
+        )
         lam, g_gamma, g_beta = implicit_vjp(sol, g_q, t_cont, discount, beta, self.bellman)
         # the adjoint lambda is the reward's cotangent itself
         results = [lam, np.asarray(g_gamma)]
@@ -211,18 +274,6 @@ class QStarGrad(Op):
             results.append(g_t)
         for storage, value in zip(output_storage, results, strict=True):
             storage[0] = value
-
-
-def _find_solution(op, q: np.ndarray, discount: float) -> BellmanSolution | None:
-    for owner, sol in reversed(_CACHE.recent):
-        if (
-            owner.mdp == op.mdp
-            and owner.bellman == op.bellman
-            and sol.discount == discount
-            and np.array_equal(sol.q, q)
-        ):
-            return sol
-    return None
 
 
 def _check_discount(discount: float) -> None:
@@ -242,14 +293,14 @@ def continuation_matrix(mdp: TabularMDP, transitions: np.ndarray | None) -> Any:
 
 
 def q_star(
-    reward: Any,
+    reward: TensorLike,
     mdp: TabularMDP,
     *,
     bellman: Bellman = "hard",
-    beta: Any = 1.0,
-    discount: Any = None,
-    transition_matrix: Any = None,
-) -> pt.TensorVariable:
+    beta: TensorLike = 1.0,
+    discount: TensorLike | None = None,
+    transition_matrix: TensorLike | None = None,
+) -> TensorVariable:
     """Optimal Q-values ``Q*(s, a; R)`` as a differentiable pytensor expression.
 
     Parameters
@@ -276,6 +327,26 @@ def q_star(
     Returns
     -------
     TensorVariable of shape (S, A)
+        The first output of a :class:`QStar` node (the second, the solution's policy, is
+        what its gradient starts from).
+
+    Notes
+    -----
+    Invalid values, one rule for every backend:
+
+    - a non-finite reward or ``beta`` gives a NaN Q on every backend, so the log-density is
+      NaN: NUTS counts a divergence, Metropolis and PolicyWalk reject the point. A sampler
+      can step there, so it must not stop the run;
+    - a discount outside ``[0, 1)`` or a non-positive ``beta`` (soft) is a modelling error:
+      a constant is refused here, when the graph is built, and a variable raises
+      ``ValueError`` at run time on the C and numba backends. Jitted JAX code cannot raise
+      (it has no host callbacks, so that it runs on any device and under ``vmap``), so the
+      JAX backend gives a NaN Q, and a NaN log-density, instead.
+
+    Warm starts: each backend starts a solve from the last solution of the same Op in the
+    same thread (JAX: never); :mod:`pymc_birl.ops.warm_start` saves, restores and clears
+    them and reports the last solve's statistics. The solvers' tolerances and limits come
+    from :class:`pymc_birl.ops.solver.SolverConfig`.
 
     Examples
     --------
@@ -327,4 +398,4 @@ def q_star(
             )
         extra.append(transition_matrix)
     op = QStar(mdp, bellman, dynamic_transitions=transition_matrix is not None)
-    return op(reward, discount, *extra)
+    return op(reward, discount, *extra)[0]

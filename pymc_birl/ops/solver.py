@@ -25,6 +25,9 @@ from pymc_birl.mdp.linalg import (
 from pymc_birl.mdp.planning import ConvergenceError, boltzmann_policy, soft_values
 
 __all__ = [
+    "SolverConfig",
+    "solver_config",
+    "set_solver_config",
     "BellmanSolution",
     "hard_policy_iteration",
     "soft_newton_iteration",
@@ -33,6 +36,140 @@ __all__ = [
 ]
 
 Bellman = Literal["hard", "soft"]
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """The tunables of the ``q_star`` solvers of every backend, in one place.
+
+    The C (Python/scipy) solver of this module, the numba backend and the JAX backend read
+    their values from the module-level default (:func:`solver_config`,
+    :func:`set_solver_config`); the defaults are what the backends were tuned with.
+
+    When each backend reads it
+        The Python solver: at every call. JAX: when a graph is compiled
+        (``jax_funcify``). numba: when an Op (one MDP, operator and kind of dynamics) is
+        first compiled in a process; its native code reads the values from the per-thread
+        state created then, never from constants compiled into its disk-cached code, so an
+        Op keeps the values it was first compiled with for the life of the process.
+
+    Attributes
+    ----------
+    tie_slack : float
+        Hard operator: keep the current action unless another is better by more than this,
+        relative to ``max(1, |Q|)`` (ties would otherwise make the policy flip between
+        equivalent actions forever). Python and JAX.
+    max_policy_iter : int
+        Policy-iteration rounds before a :class:`ConvergenceError` (every backend).
+    max_newton_iter : int
+        Soft operator: Newton steps before a :class:`ConvergenceError` (every backend).
+    soft_tol : float
+        Soft operator: converged when the sup-norm Bellman residual, relative to
+        ``max(1, |V|)``, is at most this (every backend).
+    stall_tol, stall_ratio : float
+        Soft operator: also stop once the residual is below ``stall_tol`` and shrank by
+        less than ``stall_ratio`` in a step (rounding keeps it from shrinking further).
+    solve_rtol : float
+        Relative accuracy of an iterative policy evaluation (numba's and JAX's sparse
+        solvers); the Python solver's evaluations are exact (LU).
+    numba_tie_slack : float
+        The numba backend's ``tie_slack``: larger, because its sparse solves are
+        iterative (actions within it have Q-values equal to about ``1e-10``).
+    numba_dense_max_states, numba_dense_max_states_soft : int
+        numba: up to this many states (hard, soft operator) ``I - gamma P_pi`` is factorised
+        densely (native LU); above, ILUT + GMRES. The soft operator's policy changes at
+        every call, so it refactors every Newton step and crosses over earlier.
+    numba_loose_rtol : float
+        numba, sparse: relative accuracy of the first (intermediate) policy evaluation of a
+        warm call (usually followed by more flips).
+    numba_adjoint_rtol : float
+        numba: relative accuracy of the gradient's adjoint solve.
+    numba_newton_forcing_max : float
+        numba: the loosest relative accuracy of an inexact Newton step's solve.
+    numba_max_stale_rows, numba_patch_depth : int
+        numba, sparse, hard: an ILU factor is patched where the policy's actions changed
+        (with the rows that read them through ``L`` up to ``numba_patch_depth`` links
+        away) unless more than ``max(numba_max_stale_rows, S / 10)`` changed.
+    numba_factor_work_cost, numba_factor_row_cost : float
+        numba: the price of an ILUT factorisation in entries of a triangular solve, per
+        multiply-add and per row (the ski rental between GMRES iterations with a stale
+        factor and a new factorisation).
+    numba_ilu_drop, numba_ilu_retry_factor : float
+        numba: ILUT drops fill below ``numba_ilu_drop`` times a row's 2-norm; each retry
+        after a failed solve with a fresh factor multiplies it by the retry factor.
+    numba_gmres_restart, numba_gmres_cycles : int
+        numba: GMRES restart length and restart cycles with a fresh factor.
+    jax_dense_max_states_cpu, jax_dense_max_states_accelerator : int
+        JAX: largest MDP solved with dense linear algebra on a CPU or another device.
+    jax_gmres_restart, jax_gmres_maxiter : int
+        JAX, sparse: GMRES restart length and restart cycles.
+    jax_newton_loosest_rtol : float
+        JAX, sparse, soft: the loosest relative accuracy of an inexact Newton step.
+    """
+
+    tie_slack: float = 1e-12
+    max_policy_iter: int = 1000
+    max_newton_iter: int = 200
+    soft_tol: float = 1e-13
+    stall_tol: float = 1e-9
+    stall_ratio: float = 0.5
+    solve_rtol: float = 1e-12
+    numba_tie_slack: float = 1e-10
+    numba_dense_max_states: int = 100
+    numba_dense_max_states_soft: int = 64
+    numba_loose_rtol: float = 1e-4
+    numba_adjoint_rtol: float = 1e-10
+    numba_newton_forcing_max: float = 0.1
+    numba_max_stale_rows: int = 500
+    numba_patch_depth: int = 2
+    numba_factor_work_cost: float = 3.2
+    numba_factor_row_cost: float = 53.0
+    numba_ilu_drop: float = 1e-3
+    numba_ilu_retry_factor: float = 1e-2
+    numba_gmres_restart: int = 40
+    numba_gmres_cycles: int = 4
+    jax_dense_max_states_cpu: int = 300
+    jax_dense_max_states_accelerator: int = 3000
+    jax_gmres_restart: int = 50
+    jax_gmres_maxiter: int = 40
+    jax_newton_loosest_rtol: float = 1e-2
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if not value > 0:
+                raise ValueError(f"SolverConfig.{name} must be positive, got {value!r}")
+
+
+_CONFIG = SolverConfig()
+
+
+def solver_config() -> SolverConfig:
+    """The default :class:`SolverConfig` that every backend reads.
+
+    Returns
+    -------
+    SolverConfig
+    """
+    return _CONFIG
+
+
+def set_solver_config(config: SolverConfig) -> SolverConfig:
+    """Replace the default :class:`SolverConfig` (see there for when each backend reads it).
+
+    Parameters
+    ----------
+    config : SolverConfig
+
+    Returns
+    -------
+    SolverConfig
+        The previous default, to restore it later.
+    """
+    global _CONFIG
+    if not isinstance(config, SolverConfig):
+        raise TypeError(f"config must be a SolverConfig, got {type(config).__name__}")
+    previous, _CONFIG = _CONFIG, config
+    return previous
 
 
 @dataclass
@@ -83,14 +220,36 @@ def hard_policy_iteration(
     *,
     q_init: np.ndarray | None = None,
     previous: BellmanSolution | None = None,
-    max_iter: int = 1000,
+    max_iter: int | None = None,
+    config: SolverConfig | None = None,
 ) -> BellmanSolution:
     """Howard's policy iteration on raw arrays (``t_cont`` is ``(S * A, S)``).
 
     ``previous`` (a solution for the same dynamics and discount) warm-starts from its policy
     and reuses its LU factor while the policy is unchanged: ``I - gamma P_pi`` depends on the
     policy only, not on the reward.
+
+    Parameters
+    ----------
+    t_cont : ndarray or sparse matrix of shape (S * A, S)
+        Continuation dynamics (terminal rows zero).
+    discount : float
+    reward : ndarray of shape (S, A)
+    q_init : ndarray of shape (S, A), optional
+        Start from its greedy policy (default: the reward's).
+    previous : BellmanSolution, optional
+        Start from its policy (and reuse its factor).
+    max_iter : int, optional
+        Default ``config.max_policy_iter``.
+    config : SolverConfig, optional
+        The tie slack and iteration limit; default :func:`solver_config`.
+
+    Returns
+    -------
+    BellmanSolution
     """
+    config = config or solver_config()
+    max_iter = max_iter or config.max_policy_iter
     n_s, n_a = reward.shape
     base: PolicyFactor | None = None
     base_actions: np.ndarray | None = None
@@ -123,7 +282,7 @@ def hard_policy_iteration(
         best = np.argmax(q, axis=1)
         # Keep the current action unless another is better by more than rounding: without
         # this, ties make the policy flip between equivalent actions forever.
-        slack = 1e-12 * max(1.0, float(np.abs(q).max()))
+        slack = config.tie_slack * max(1.0, float(np.abs(q).max()))
         improve = q[rows_s, best] > q[rows_s, actions] + slack
         if not improve.any():
             return BellmanSolution(
@@ -147,8 +306,9 @@ def soft_newton_iteration(
     beta: float,
     *,
     q_init: np.ndarray | None = None,
-    tol: float = 1e-13,
-    max_iter: int = 200,
+    tol: float | None = None,
+    max_iter: int | None = None,
+    config: SolverConfig | None = None,
 ) -> BellmanSolution:
     """Newton's method on the soft Bellman equation (soft policy iteration).
 
@@ -156,7 +316,31 @@ def soft_newton_iteration(
     Newton step for ``V = (1/beta) logsumexp(beta (R + gamma T V))``; it converges
     monotonically and then quadratically. ``tol`` bounds the sup-norm Bellman residual,
     relative to ``max(1, |V|)``.
+
+    Parameters
+    ----------
+    t_cont : ndarray or sparse matrix of shape (S * A, S)
+        Continuation dynamics (terminal rows zero).
+    discount : float
+    reward : ndarray of shape (S, A)
+    beta : float
+        Inverse temperature.
+    q_init : ndarray of shape (S, A), optional
+        Start from its soft values (default: zero values).
+    tol : float, optional
+        Default ``config.soft_tol``.
+    max_iter : int, optional
+        Default ``config.max_newton_iter``.
+    config : SolverConfig, optional
+        Tolerances and limits; default :func:`solver_config`.
+
+    Returns
+    -------
+    BellmanSolution
     """
+    config = config or solver_config()
+    tol = config.soft_tol if tol is None else tol
+    max_iter = max_iter or config.max_newton_iter
     n_s, n_a = reward.shape
     if q_init is None:
         v = np.zeros(n_s)
@@ -170,7 +354,7 @@ def soft_newton_iteration(
         residual = np.abs(v_new - v).max() / scale
         # Quadratic convergence makes a tight tolerance cheap (one more step at most); stop
         # early only when rounding keeps the residual from shrinking any further.
-        stalled = residual < 1e-9 and residual > 0.5 * last
+        stalled = residual < config.stall_tol and residual > config.stall_ratio * last
         last = residual
         if residual <= tol or stalled:
             # The factor for this final policy is built only if a gradient asks for it.
@@ -200,24 +384,62 @@ def solve_bellman(
     beta: float = 1.0,
     q_init: np.ndarray | None = None,
     previous: BellmanSolution | None = None,
-    tol: float = 1e-13,
+    tol: float | None = None,
     max_iter: int | None = None,
+    config: SolverConfig | None = None,
 ) -> BellmanSolution:
     """Exact fixed point of the hard or soft Bellman equation on raw arrays.
 
-    This is the solver behind :func:`policy_iteration`, :func:`soft_policy_iteration` and the
-    ``q_star`` Op: policy iteration (hard) or Newton's method (soft), each step one exact
-    policy evaluation by LU; ``q_init`` or ``previous`` (an earlier solution) warm-starts it.
+    The solver behind the ``q_star`` Op's C (Python) implementation: policy iteration (hard)
+    or Newton's method (soft), each step one exact policy evaluation by LU; ``q_init`` or
+    ``previous`` (an earlier solution) warm-starts it.
+
+    Parameters
+    ----------
+    t_cont : ndarray or sparse matrix of shape (S * A, S)
+        Continuation dynamics (terminal rows zero).
+    discount : float
+    reward : ndarray of shape (S, A)
+    bellman : {"hard", "soft"}
+    beta : float
+        Inverse temperature of the soft operator.
+    q_init : ndarray of shape (S, A), optional
+        Initial Q-values (their greedy policy, or their soft values).
+    previous : BellmanSolution, optional
+        An earlier solution for the same dynamics and discount to warm-start from.
+    tol : float, optional
+        Soft operator's residual tolerance (default ``config.soft_tol``).
+    max_iter : int, optional
+        Default ``config.max_policy_iter`` (hard) or ``config.max_newton_iter`` (soft).
+    config : SolverConfig, optional
+        Default :func:`solver_config`.
+
+    Returns
+    -------
+    BellmanSolution
     """
     if bellman == "hard":
         return hard_policy_iteration(
-            t_cont, discount, reward, q_init=q_init, previous=previous, max_iter=max_iter or 1000
+            t_cont,
+            discount,
+            reward,
+            q_init=q_init,
+            previous=previous,
+            max_iter=max_iter,
+            config=config,
         )
     if previous is not None and q_init is None:
         q_init = previous.q
     if bellman == "soft":
         return soft_newton_iteration(
-            t_cont, discount, reward, beta, q_init=q_init, tol=tol, max_iter=max_iter or 200
+            t_cont,
+            discount,
+            reward,
+            beta,
+            q_init=q_init,
+            tol=tol,
+            max_iter=max_iter,
+            config=config,
         )
     raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
 

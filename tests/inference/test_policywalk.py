@@ -10,6 +10,15 @@ from pymc_birl.inference import PolicyWalk
 from pymc_birl.inference.sampling import pymc_compile_kwargs
 
 
+def _backend_params():
+    import importlib.util
+
+    numba = pytest.mark.skipif(
+        importlib.util.find_spec("numba") is None, reason="numba not installed"
+    )
+    return [pytest.param({}, id="C"), pytest.param({"mode": "NUMBA"}, id="NUMBA", marks=numba)]
+
+
 def _two_state_problem():
     t = np.zeros((2, 2, 2))
     t[:, 0, 0] = 0.9
@@ -123,7 +132,8 @@ def test_rejections_repeat_the_state_and_logp_uses_the_proposal():
     assert logpost.shape == (1,)
 
 
-def test_policy_iteration_restarts_only_when_the_policy_changes():
+@pytest.mark.parametrize("compile_kwargs", _backend_params())
+def test_policy_iteration_restarts_only_when_the_policy_changes(compile_kwargs):
     mdp, demos = tiny_problem()
     model = build_birl_model(mdp, demos, beta=2.0)
     with model:
@@ -133,7 +143,9 @@ def test_policy_iteration_restarts_only_when_the_policy_changes():
             chains=1,
             random_seed=2,
             progressbar=False,
-            step=PolicyWalk([model["reward"]], delta=0.25, r_max=4.0),
+            step=PolicyWalk(
+                [model["reward"]], delta=0.25, r_max=4.0, compile_kwargs=compile_kwargs
+            ),
             compute_convergence_checks=False,
         )
     iters = idata.sample_stats["pi_iterations"].to_numpy()[0]
@@ -152,3 +164,128 @@ def test_bad_arguments():
         PolicyWalk([model["reward"]], delta=0.3, r_max=1.0)
     with model, pytest.raises(ValueError, match="must be positive"):
         PolicyWalk([model["reward"]], delta=-0.1, r_max=1.0)
+
+
+# ---------------------------------------------------------------------- warm starts
+def _walk(compile_kwargs, n_steps, monkeypatch, seed=0):
+    """Run PolicyWalk's steps by hand on a random 5-state MDP. Per step: the reward before
+    it, the policy of the solve that gave that state, the proposal's reward (None if it
+    left the box), the warm-start token restored before the proposal's solve, the solver
+    statistics of that solve and the step's sampler statistics."""
+    from pymc.blocking import DictToArrayBijection
+
+    from pymc_birl import envs
+    from pymc_birl.inference import policywalk
+    from pymc_birl.ops import warm_start
+
+    mdp = envs.random_mdp(5, 3, 3, rng=11, sparse=False, discount=0.9)
+    rng = np.random.default_rng(seed)
+    demos = Demonstrations(rng.integers(0, 5, size=20), rng.integers(0, 3, size=20))
+    model = build_birl_model(mdp, demos, prior="uniform", prior_scale=2.0, beta=2.0)
+    with model:
+        step = PolicyWalk(
+            [model["reward"]],
+            delta=0.5,
+            r_max=2.0,
+            rng=np.random.default_rng(seed),
+            compile_kwargs=compile_kwargs,
+        )
+    restored, solved = [], []
+    real_restore = policywalk.restore_warm_start
+    monkeypatch.setattr(
+        policywalk,
+        "restore_warm_start",
+        lambda token: (restored.append(token), real_restore(token))[1],
+    )
+    real_eval = step._eval
+
+    def spy(index):
+        n_restored = len(restored)
+        logp, solve = real_eval(index)
+        solved.append((index.copy(), n_restored, solve))
+        return logp, solve
+
+    monkeypatch.setattr(step, "_eval", spy)
+    warm_start.clear_warm_start()
+    point = model.initial_point()
+    q = DictToArrayBijection.map({v.name: point[v.name] for v in step.vars})
+    q, _ = step.astep(q)  # evaluates the initial state
+    (_index, _n, solve) = solved[-1]
+    current_policy = solve.policy
+    steps = []
+    for _ in range(n_steps):
+        before = step.grid_values(step.index)
+        n_solved = len(solved)
+        q, (stats,) = step.astep(q)
+        proposals = solved[n_solved:]
+        assert len(proposals) <= 1  # no shared variables: only the proposal is solved
+        if not proposals:
+            steps.append((before, current_policy, None, None, None, stats))
+            continue
+        index, n_restored, solve = proposals[0]
+        token = restored[n_restored - 1]
+        steps.append((before, current_policy, step.grid_values(index), token, solve, stats))
+        if stats["accepted"]:
+            current_policy = solve.policy
+    return mdp, steps
+
+
+def _optimal(mdp, reward):
+    from pymc_birl import planning as P
+
+    return P.policy_iteration(mdp, np.asarray(reward, dtype=float))
+
+
+def _is_optimal(mdp, policy, reward, tol=1e-9):
+    q = _optimal(mdp, reward)
+    return bool(np.all(q[np.arange(mdp.n_states), np.argmax(policy, axis=1)] >= q.max(1) - tol))
+
+
+@pytest.mark.parametrize("compile_kwargs", _backend_params())
+def test_each_proposal_starts_from_the_current_states_policy(compile_kwargs, monkeypatch):
+    """After a rejection as after an acceptance, the proposal's solve starts from the
+    current state's policy (the token restored before it holds the policy of the solve that
+    gave the current state, which is optimal for its reward), and when that policy is still
+    optimal for the proposal, one evaluation confirms it."""
+    mdp, steps = _walk(compile_kwargs, 150, monkeypatch)
+    after_rejection = unchanged = 0
+    for k, (before, current, proposal, token, solve, step_stats) in enumerate(steps):
+        assert _is_optimal(mdp, current, before)
+        if proposal is None:
+            assert step_stats["pi_iterations"] == 0 and not step_stats["policy_changed"]
+            continue
+        (policy,) = token.policies
+        np.testing.assert_array_equal(policy, current)
+        assert solve.warm
+        if k > 0 and not steps[k - 1][-1]["accepted"]:
+            after_rejection += 1
+        if _is_optimal(mdp, current, proposal):
+            unchanged += 1
+            assert step_stats["pi_iterations"] == 1, k
+    assert after_rejection >= 10 and unchanged >= 10  # both situations were exercised
+
+
+@pytest.mark.parametrize("compile_kwargs", _backend_params())
+def test_step_statistics_are_those_of_the_step_just_taken(compile_kwargs, monkeypatch):
+    """The proposal's greedy policy is its optimal one (by an independent policy
+    iteration), ``policy_changed`` is true iff that differs from the current state's
+    policy, a changed policy took more than one evaluation, and ``pi_iterations`` is the
+    proposal's solve's."""
+    mdp, steps = _walk(compile_kwargs, 150, monkeypatch, seed=1)
+    changed_seen = 0
+    for _before, current, proposal, _token, solve, step_stats in steps:
+        if proposal is None:
+            continue
+        assert _is_optimal(mdp, solve.policy, proposal)
+        assert step_stats["pi_iterations"] == solve.iterations >= 1
+        q_new = _optimal(mdp, proposal)
+        rows = np.arange(mdp.n_states)
+        margin = (q_new.max(axis=1) - q_new[rows, np.argmax(current, axis=1)]).max()
+        if 1e-12 < margin < 1e-6:
+            continue  # too close to a tie to tell
+        expected = bool(margin > 1e-6)
+        assert step_stats["policy_changed"] == expected
+        if expected:
+            changed_seen += 1
+            assert step_stats["pi_iterations"] >= 2
+    assert changed_seen >= 5

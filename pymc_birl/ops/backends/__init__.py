@@ -122,15 +122,12 @@ _install_hooks()
 def clear_cache() -> None:
     """Forget the warm starts of every backend that is loaded (C: this thread's only).
 
+    The same as :func:`pymc_birl.ops.warm_start.clear_warm_start`, under its older name.
     :func:`pymc_birl.inference.sample` and ``BIRL.fit`` call it before sampling, so that a
     seed gives the same draws; call it before ``pm.sample`` or ``nutpie.sample`` for the same. A
-    warm start
-    changes a solution in its last bits (every solution is exact to about ``1e-12``), and a
-    NUTS trajectory amplifies such differences.
+    warm start changes a solution in its last bits (every solution is exact to about
+    ``1e-12``), and a NUTS trajectory amplifies such differences.
     """
-    from pymc_birl.ops import q_star_op
+    from pymc_birl.ops import warm_start
 
-    q_star_op.clear_cache()
-    numba_backend = sys.modules.get("pymc_birl.ops.backends.numba_backend")
-    if numba_backend is not None:
-        numba_backend.clear_cache()
+    warm_start.clear_warm_start()

@@ -26,9 +26,10 @@ Linear algebra
       than one restart cycle. For a deterministic policy it is first patched: the rows
       whose action changed, and those that read them through ``L``, are refactored in
       place (:func:`ilut_patch_rows`), which costs a few hundred rows instead of all.
-      Solves stop at a sup-norm residual of ``1e-12 (1 - gamma)`` relative to the
-      solution's scale (or at the rounding floor), so values are exact to about ``1e-12``
-      relative.
+      Solves stop at a sup-norm residual of ``solve_rtol (1 - gamma)`` relative to the
+      solution's scale (or at the rounding floor), so values are exact to about
+      ``solve_rtol`` relative (the tunables are those of
+      :class:`pymc_birl.ops.solver.SolverConfig`, read from the state at run time).
 """
 
 from __future__ import annotations
@@ -93,23 +94,32 @@ M_N_PATCH = 19  # factors patched in the rows where a deterministic policy chang
 M_L_USED = 20  # entries of the L pool in use (the rest is room for patched rows)
 M_U_USED = 21  # entries of the U pool in use
 M_TV_VALID = 22  # 1: F_TV is T F_V (the next forward starts from it without a product)
-N_META = 23
+M_LAST_WARM = 23  # 1: the last forward started from a warm start (statistics)
+# The solver's tunables (pymc_birl.ops.solver.SolverConfig), written into each state when
+# it is created: read at run time, never compiled in as constants (code loaded from the
+# disk cache would otherwise keep the values it was compiled with).
+M_C_TIE_SLACK = 24
+M_C_MAX_PI = 25
+M_C_MAX_NEWTON = 26
+M_C_SOFT_TOL = 27
+M_C_STALL_TOL = 28
+M_C_STALL_RATIO = 29
+M_C_SOLVE_RTOL = 30
+M_C_LOOSE_RTOL = 31
+M_C_ADJOINT_RTOL = 32
+M_C_FORCING_MAX = 33
+M_C_MAX_STALE = 34
+M_C_PATCH_DEPTH = 35
+M_C_WORK_COST = 36
+M_C_ROW_COST = 37
+M_C_ILU_DROP = 38
+M_C_ILU_RETRY = 39
+M_C_GMRES_RESTART = 40
+M_C_GMRES_CYCLES = 41
+N_META = 42
 
 FACTOR_DENSE = 1.0
 FACTOR_SPARSE = 2.0
-
-# Hard Bellman ties: keep the current action unless another is better by more than this
-# (relative to max(1, |Q|)). Larger than planning.py's 1e-12 because the sparse solves are
-# iterative (accurate to ~1e-11 relative); actions within it have Q-values equal to ~1e-10.
-HARD_SLACK = 1e-10
-# Relative accuracy of an exact policy evaluation (sup-norm error of V, relative to max(1, |V|)).
-SOLVE_RTOL = 1e-12
-GMRES_RESTART = 40
-GMRES_CYCLES = 4
-# ILUT drops fill below this fraction of a row's 2-norm; each retry after a failed solve
-# with a fresh factor multiplies it by ILU_RETRY_FACTOR.
-ILU_DROP = 1e-3
-ILU_RETRY_FACTOR = 1e-2
 
 _EPS = np.finfo(np.float64).eps
 
@@ -829,20 +839,21 @@ def gmres(
     x,
     tol,
     max_cycles,
+    restart,
 ):
     """Right-preconditioned restarted GMRES for ``M x = b`` (or ``M^T x = b``).
 
     The preconditioner is the stored factor (of an earlier policy). ``x`` holds the initial
     guess and receives the solution. Converged means a sup-norm residual of at most
-    ``max(tol, rounding floor)``; at most ``max_cycles`` restart cycles of
-    :data:`GMRES_RESTART` iterations are run.
+    ``max(tol, rounding floor)``; at most ``max_cycles`` restart cycles of ``restart``
+    iterations are run.
 
     Returns
     -------
     (iterations, converged)
     """
     n = b.size
-    m = min(GMRES_RESTART, n)
+    m = min(restart, n)
     basis = np.empty((m + 1, n))
     # the preconditioned directions M0^{-1} v_j, kept so that the update x += M0^{-1} V y
     # is a combination of them rather than one more application of the factor

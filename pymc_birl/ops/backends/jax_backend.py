@@ -11,7 +11,8 @@ Forward
     Newton's method in a ``lax.while_loop`` (the solvers of :mod:`pymc_birl.mdp.planning`).
     Each step is one exact policy evaluation ``(I - gamma P_pi) v = r_pi``.
 
-    - dense (``S <= dense_max_states()``: 300 on a CPU, 3000 on an accelerator): the
+    - dense (``S <= dense_max_states()``: ``SolverConfig.jax_dense_max_states_cpu`` on a
+      CPU, ``jax_dense_max_states_accelerator`` on an accelerator): the
       continuation matrix is a dense ``(S, A, S)`` array and evaluations use
       ``jnp.linalg.solve`` (an LU);
     - sparse (larger ``S``): mat-vecs with the sparse continuation matrix by
@@ -20,13 +21,23 @@ Forward
       policy iteration's evaluations and from zero for a Newton step's correction.
       JAX has no sparse direct solver. Memory is linear in the number of transitions.
       Newton's steps are solved inexactly, to a relative accuracy of ``sqrt(residual)``
-      (at most ``1e-2``, at least ``1e-12``): the fixed-point test decides convergence, so
+      (at most ``jax_newton_loosest_rtol``, at least ``solve_rtol``): the fixed-point test
+      decides convergence, so
       Q is as accurate as with exact steps, at 2.5x less cost at 400 states (soft, gamma
       0.9: 4.5 against 11.3 ms per gradient on a CPU). Policy evaluations of the hard
-      operator and the adjoint are solved to ``1e-12``.
+      operator and the adjoint are solved to ``solve_rtol``.
+
+    The tolerances and limits are those of :class:`pymc_birl.ops.solver.SolverConfig`, read
+    from the default config when a graph is compiled (``jax_funcify``).
 
     Pure JAX keeps no state between calls, so unlike the numba and C backends every call
-    starts cold (from the greedy policy of the reward, or zero values).
+    starts cold (from the greedy policy of the reward, or zero values); its side of
+    :mod:`pymc_birl.ops.warm_start` is a no-op (nothing to save, restore or clear, and no
+    statistics).
+
+Outputs
+    ``Q`` and its policy, the Op's second output; the gradient (``QStarGrad``) takes that
+    policy as an input instead of recomputing it from ``Q``.
 
 Gradient
     ``jax.custom_vjp`` with the implicit-function adjoint of :mod:`pymc_birl.ops.q_star_op`: one
@@ -34,14 +45,16 @@ Gradient
     ``jax.grad`` cannot do for ``while_loop``).
 
 Invalid input
-    A non-finite reward or ``beta`` gives a NaN Q (the sampler then rejects the point); a
-    discount outside ``[0, 1)`` or a non-positive ``beta`` too, since jitted code cannot
-    raise.
+    A non-finite reward or ``beta`` gives a NaN Q (the sampler then rejects the point), as
+    on every backend; a discount outside ``[0, 1)`` or a non-positive ``beta`` too, where
+    the C and numba backends raise ``ValueError``: jitted code cannot raise (see
+    :func:`pymc_birl.ops.q_star_op.q_star`).
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -50,31 +63,56 @@ import numpy as np
 import scipy.sparse as sp
 from jax import lax
 
+from pymc_birl.ops import warm_start
+from pymc_birl.ops.solver import SolverConfig, solver_config
+
 __all__ = ["register", "make_q_star", "make_q_star_vjp", "dense_max_states"]
 
 _log = logging.getLogger("pymc_birl")
 
-DENSE_MAX_STATES_CPU = 300
-DENSE_MAX_STATES_ACCELERATOR = 3000
-HARD_SLACK = 1e-12
-MAX_POLICY_ITER = 1000
-MAX_NEWTON_ITER = 200
-SOFT_TOL = 1e-13
-GMRES_RESTART = 50
-GMRES_MAXITER = 40
-GMRES_RTOL = 1e-12
-NEWTON_LOOSEST_RTOL = 1e-2
-
 _REGISTERED = False
 
 
-def dense_max_states() -> int:
-    """Largest MDP solved with dense linear algebra on the default JAX device."""
+class _JaxWarmStart:
+    """The JAX side of :mod:`pymc_birl.ops.warm_start`: a no-op, since pure JAX keeps no
+    state between calls (every call starts cold) and records no statistics."""
+
+    def save(self) -> None:
+        return None
+
+    def restore(self, saved: object | None) -> None:
+        return None
+
+    def clear(self) -> None:
+        return None
+
+    def last_stats(self) -> None:
+        return None
+
+
+warm_start.register_backend("jax", _JaxWarmStart())
+
+
+def dense_max_states(config: SolverConfig | None = None) -> int:
+    """Largest MDP solved with dense linear algebra on the default JAX device.
+
+    Parameters
+    ----------
+    config : SolverConfig, optional
+        Default :func:`pymc_birl.ops.solver.solver_config`.
+
+    Returns
+    -------
+    int
+    """
+    config = config or solver_config()
     try:
         backend = jax.default_backend()
     except RuntimeError:
         backend = "cpu"
-    return DENSE_MAX_STATES_CPU if backend == "cpu" else DENSE_MAX_STATES_ACCELERATOR
+    if backend == "cpu":
+        return config.jax_dense_max_states_cpu
+    return config.jax_dense_max_states_accelerator
 
 
 # ---------------------------------------------------------------------- dynamics
@@ -136,8 +174,9 @@ def _dense_from_mdp(mdp) -> _Dense:
 
 
 # ---------------------------------------------------------------------- linear solves
-def _solve(dyn, pi, gamma, b, x0, transpose, tol=GMRES_RTOL):
+def _solve(dyn, pi, gamma, b, x0, transpose, cfg, tol=None):
     """``(I - gamma P_pi) x = b`` or its transpose, for the policy ``pi`` (S, A)."""
+    tol = cfg.solve_rtol if tol is None else tol
     n = b.shape[0]
     if isinstance(dyn, _Dense):
         m = jnp.eye(n) - gamma * dyn.policy_matrix(pi)
@@ -160,8 +199,8 @@ def _solve(dyn, pi, gamma, b, x0, transpose, tol=GMRES_RTOL):
         x0=x0,
         tol=tol,
         atol=0.0,
-        restart=GMRES_RESTART,
-        maxiter=GMRES_MAXITER,
+        restart=cfg.jax_gmres_restart,
+        maxiter=cfg.jax_gmres_maxiter,
         M=lambda r: inv_diag * r,
         solve_method="incremental",
     )
@@ -173,26 +212,26 @@ def _soft_values(q, beta):
     return jax.nn.logsumexp(beta * q, axis=1) / beta
 
 
-def _hard_solve(dyn, reward, gamma):
+def _hard_solve(dyn, reward, gamma, cfg):
     """Policy iteration; returns ``(q, v, policy)``."""
     n_s, n_a = reward.shape
     rows = jnp.arange(n_s)
 
     def evaluate(actions, v0):
         pi = jax.nn.one_hot(actions, n_a, dtype=reward.dtype)
-        v = _solve(dyn, pi, gamma, reward[rows, actions], v0, False)
+        v = _solve(dyn, pi, gamma, reward[rows, actions], v0, False, cfg)
         q = reward + gamma * dyn.next_values(v)
         return v, q
 
     def cond(state):
         _actions, _v, _q, changed, it = state
-        return changed & (it < MAX_POLICY_ITER)
+        return changed & (it < cfg.max_policy_iter)
 
     def body(state):
         actions, v, _q, _changed, it = state
         v, q = evaluate(actions, v)
         best = jnp.argmax(q, axis=1)
-        slack = HARD_SLACK * jnp.maximum(1.0, jnp.max(jnp.abs(q)))
+        slack = cfg.tie_slack * jnp.maximum(1.0, jnp.max(jnp.abs(q)))
         improve = q[rows, best] > q[rows, actions] + slack
         return jnp.where(improve, best, actions), v, q, jnp.any(improve), it + 1
 
@@ -203,7 +242,7 @@ def _hard_solve(dyn, reward, gamma):
     return q, q[rows, actions], pi
 
 
-def _soft_solve(dyn, reward, gamma, beta):
+def _soft_solve(dyn, reward, gamma, beta, cfg):
     """Newton's method on the soft Bellman equation; returns ``(q, v, policy)``."""
     n_s, _n_a = reward.shape
 
@@ -212,37 +251,37 @@ def _soft_solve(dyn, reward, gamma, beta):
 
     def cond(state):
         _v, _q, _v_new, _res, done, it = state
-        return (~done) & (it < MAX_NEWTON_ITER)
+        return (~done) & (it < cfg.max_newton_iter)
 
     def body(state):
         v, q, v_new, res, _done, it = state
         pi = jax.nn.softmax(beta * q, axis=1)
         # inexact Newton: far from the fixed point a loose solve moves v as far as an exact
         # one; the relative accuracy sqrt(residual) keeps the convergence superlinear
-        tol = jnp.clip(jnp.sqrt(res), GMRES_RTOL, NEWTON_LOOSEST_RTOL)
-        delta = _solve(dyn, pi, gamma, v_new - v, jnp.zeros_like(v), False, tol)
+        tol = jnp.clip(jnp.sqrt(res), cfg.solve_rtol, cfg.jax_newton_loosest_rtol)
+        delta = _solve(dyn, pi, gamma, v_new - v, jnp.zeros_like(v), False, cfg, tol)
         v = v + delta
         q = reward + gamma * dyn.next_values(v)
         v_new2 = _soft_values(q, beta)
         res2 = residual(v, v_new2)
         # the stopping rule of planning.soft_newton_iteration
-        stalled = (res2 < 1e-9) & (res2 > 0.5 * res)
-        return v, q, v_new2, res2, (res2 <= SOFT_TOL) | stalled, it + 1
+        stalled = (res2 < cfg.stall_tol) & (res2 > cfg.stall_ratio * res)
+        return v, q, v_new2, res2, (res2 <= cfg.soft_tol) | stalled, it + 1
 
     v0 = jnp.zeros(n_s, reward.dtype)
     q0 = reward
     vn0 = _soft_values(q0, beta)
     res0 = residual(v0, vn0)
-    init = (v0, q0, vn0, res0, res0 <= SOFT_TOL, 0)
+    init = (v0, q0, vn0, res0, res0 <= cfg.soft_tol, 0)
     _v, q, v_new, _res, _done, _it = lax.while_loop(cond, body, init)
     return q, v_new, jax.nn.softmax(beta * q, axis=1)
 
 
 # ---------------------------------------------------------------------- adjoint
-def _vjp(dyn, gamma, beta, soft, q, v, pi, g, keep):
+def _vjp(dyn, gamma, beta, soft, q, v, pi, g, keep, cfg):
     """Cotangents of (reward, discount, beta, transitions) for the cotangent ``g`` of Q."""
     c = gamma * dyn.rmatvec(g)
-    y = _solve(dyn, pi, gamma, c, jnp.zeros_like(c), True)
+    y = _solve(dyn, pi, gamma, c, jnp.zeros_like(c), True, cfg)
     lam = g + pi * y[:, None]
     g_gamma = jnp.sum(lam * dyn.next_values(v))
     if soft:
@@ -255,12 +294,11 @@ def _vjp(dyn, gamma, beta, soft, q, v, pi, g, keep):
     return lam, g_gamma, g_beta, g_t
 
 
-def _policy_of(q, beta, soft):
+def _values_of(q, pi, beta, soft):
+    """V of the solution ``(q, pi)``: soft values, or Q at the policy's actions."""
     if soft:
-        return jax.nn.softmax(beta * q, axis=1), _soft_values(q, beta)
-    n_s, n_a = q.shape
-    actions = jnp.argmax(q, axis=1)
-    return jax.nn.one_hot(actions, n_a, dtype=q.dtype), q[jnp.arange(n_s), actions]
+        return _soft_values(q, beta)
+    return q[jnp.arange(q.shape[0]), jnp.argmax(pi, axis=1)]
 
 
 def _valid(reward, gamma, beta, soft):
@@ -271,23 +309,35 @@ def _valid(reward, gamma, beta, soft):
 
 
 # ---------------------------------------------------------------------- Op-level functions
-def _static_dynamics(op):
+def _static_dynamics(op, cfg):
     mdp = op.mdp
-    if mdp.n_states <= dense_max_states():
+    if mdp.n_states <= dense_max_states(cfg):
         return _dense_from_mdp(mdp)
     return _sparse_from_mdp(mdp)
 
 
-def make_q_star(op) -> Any:
-    """A JAX function ``(reward, discount[, beta][, transitions]) -> Q`` for ``op``.
+def make_q_star(op: Any, config: SolverConfig | None = None) -> Callable[..., tuple]:
+    """A JAX function ``(reward, discount[, beta][, transitions]) -> (Q, policy)`` for ``op``.
 
-    Differentiable by ``jax.grad`` through ``jax.custom_vjp`` (the implicit adjoint).
+    Differentiable by ``jax.grad`` through ``jax.custom_vjp`` (the implicit adjoint; the
+    policy output is not differentiable and its cotangent is ignored).
+
+    Parameters
+    ----------
+    op : QStar
+    config : SolverConfig, optional
+        Default :func:`pymc_birl.ops.solver.solver_config` (read now).
+
+    Returns
+    -------
+    callable
     """
+    cfg = config or solver_config()
     soft = op.bellman == "soft"
     dynamic = op.dynamic_transitions
     n_s, n_a = op.mdp.n_states, op.mdp.n_actions
     keep = jnp.asarray((~op.mdp.terminal_mask).astype(np.float64))
-    static_dyn = None if dynamic else _static_dynamics(op)
+    static_dyn = None if dynamic else _static_dynamics(op, cfg)
 
     def unpack(args):
         reward, gamma = args[0], args[1]
@@ -313,26 +363,29 @@ def make_q_star(op) -> Any:
         safe_b = jnp.where(ok, beta, 1.0)
         dyn = dynamics(t)
         if soft:
-            q, v, pi = _soft_solve(dyn, safe_r, safe_g, safe_b)
+            q, v, pi = _soft_solve(dyn, safe_r, safe_g, safe_b, cfg)
         else:
-            q, v, pi = _hard_solve(dyn, safe_r, safe_g)
+            q, v, pi = _hard_solve(dyn, safe_r, safe_g, cfg)
         q = jnp.where(ok, q, jnp.nan)
+        pi = jnp.where(ok, pi, jnp.nan)
         return q, v, pi
 
     @jax.custom_vjp
     def q_star(*args):
         reward, gamma, beta, t = unpack(args)
-        return solve(reward, gamma, beta, t)[0]
+        q, _v, pi = solve(reward, gamma, beta, t)
+        return q, pi
 
     def fwd(*args):
         reward, gamma, beta, t = unpack(args)
         q, v, pi = solve(reward, gamma, beta, t)
-        return q, (gamma, beta, t, q, v, pi)
+        return (q, pi), (gamma, beta, t, q, v, pi)
 
-    def bwd(res, g):
+    def bwd(res, cotangents):
         gamma, beta, t, q, v, pi = res
+        g = cotangents[0]  # the policy's cotangent is ignored: it is not differentiable
         lam, g_gamma, g_beta, g_t = _vjp(
-            dynamics(t), gamma, beta, soft, q, v, pi, jnp.asarray(g, jnp.float64), keep
+            dynamics(t), gamma, beta, soft, q, v, pi, jnp.asarray(g, jnp.float64), keep, cfg
         )
         out = [lam, g_gamma]
         if soft:
@@ -345,16 +398,28 @@ def make_q_star(op) -> Any:
     return q_star
 
 
-def make_q_star_vjp(op) -> Any:
-    """A JAX function for ``QStarGrad``: ``(*forward_inputs, Q, g_Q) -> cotangents``."""
+def make_q_star_vjp(op: Any, config: SolverConfig | None = None) -> Callable[..., tuple]:
+    """A JAX function for ``QStarGrad``: ``(*forward_inputs, Q, policy, g_Q) -> cotangents``.
+
+    Parameters
+    ----------
+    op : QStarGrad
+    config : SolverConfig, optional
+        Default :func:`pymc_birl.ops.solver.solver_config` (read now).
+
+    Returns
+    -------
+    callable
+    """
+    cfg = config or solver_config()
     soft = op.bellman == "soft"
     dynamic = op.dynamic_transitions
     n_s, n_a = op.mdp.n_states, op.mdp.n_actions
     keep = jnp.asarray((~op.mdp.terminal_mask).astype(np.float64))
-    static_dyn = None if dynamic else _static_dynamics(op)
+    static_dyn = None if dynamic else _static_dynamics(op, cfg)
 
     def q_star_vjp(*args):
-        *fwd_args, q, g = args
+        *fwd_args, q, pi, g = args
         gamma = jnp.asarray(fwd_args[1], jnp.float64)
         beta = jnp.asarray(fwd_args[2] if soft else 1.0, jnp.float64)
         if dynamic:
@@ -363,11 +428,12 @@ def make_q_star_vjp(op) -> Any:
         else:
             dyn = static_dyn
         q = jnp.asarray(q, jnp.float64)
-        pi, v = _policy_of(q, beta, soft)
+        pi = jnp.asarray(pi, jnp.float64)
+        v = _values_of(q, pi, beta, soft)
         lam, g_gamma, g_beta, g_t = _vjp(
-            dyn, gamma, beta, soft, q, v, pi, jnp.asarray(g, jnp.float64), keep
+            dyn, gamma, beta, soft, q, v, pi, jnp.asarray(g, jnp.float64), keep, cfg
         )
-        bad = ~jnp.all(jnp.isfinite(q))
+        bad = ~(jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(pi)))
         out = [jnp.where(bad, jnp.nan, lam), jnp.where(bad, jnp.nan, g_gamma)]
         if soft:
             out.append(jnp.where(bad, jnp.nan, g_beta))

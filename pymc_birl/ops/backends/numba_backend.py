@@ -8,8 +8,9 @@ Algorithm
     Hard operator: Howard's policy iteration warm-started from the previous call's policy;
     soft operator: Newton's method warm-started from the previous call's values. Every step
     is one exact policy evaluation ``(I - gamma P_pi) v = r_pi`` and the gradient is one
-    transposed solve (see :mod:`pymc_birl.ops.q_star_op`). Up to :data:`DENSE_MAX_STATES` states
-    (:data:`DENSE_MAX_STATES_SOFT` for the soft operator) the solves use a native dense LU;
+    transposed solve (see :mod:`pymc_birl.ops.q_star_op`). Up to
+    ``SolverConfig.numba_dense_max_states`` states (``numba_dense_max_states_soft`` for the
+    soft operator) the solves use a native dense LU;
     above, a native incomplete LU (ILUT) of an earlier policy's matrix preconditions GMRES,
     and is renewed when the extra iterations have cost as much as a factorisation (see the
     private module ``pymc_birl.ops.backends._numba_kernels``).
@@ -26,6 +27,20 @@ State
     runs chains as threads: a shared set would race). Each call fetches its thread's set in
     a ``numba.objmode`` block (about 3 microseconds) and then works on it natively. numba
     freezes arrays captured by closures into read-only constants, so none are captured.
+    :mod:`pymc_birl.ops.warm_start` saves, restores and clears the warm-start part of this
+    thread's states (the last policy and values) and reads the last solve's statistics.
+
+Configuration
+    The solver's tunables come from :class:`pymc_birl.ops.solver.SolverConfig`: the default
+    config when an Op is first compiled in a process is written into each of its
+    per-thread states, and native code reads them from there at run time, never from
+    constants compiled into the disk-cached code. Changing the default later affects Ops
+    compiled for the first time afterwards, not those already compiled in this process.
+
+Outputs
+    The forward returns ``Q`` and its policy (the Op's second output); the gradient takes
+    that policy as an input, so it never depends on finding the forward solution in the
+    state (it only reuses the stored factor when it is the policy's).
 
 Compilation
     The solver is one ``numba.cfunc`` compiled once per installation (cached on disk); the
@@ -53,12 +68,13 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from pymc_birl.mdp.planning import ConvergenceError
+from pymc_birl.ops import warm_start
 from pymc_birl.ops.backends import _numba_callbacks as C
 from pymc_birl.ops.backends import _numba_kernels as K
+from pymc_birl.ops.solver import SolverConfig, solver_config
+from pymc_birl.ops.warm_start import SolverStats
 
 __all__ = [
-    "DENSE_MAX_STATES",
-    "DENSE_MAX_STATES_SOFT",
     "register",
     "clear_cache",
     "solver_stats",
@@ -66,36 +82,11 @@ __all__ = [
 
 _log = logging.getLogger("pymc_birl")
 
-# Up to this many states the numba solver factorises I - gamma P_pi densely (native LU,
-# S^3 / 3 flops, refactored whenever the policy changes); above, ILUT + GMRES. The soft
-# operator's policy changes at every call, so it refactors every Newton step and crosses
-# over earlier. Measured on gridworlds (2 cores, gamma 0.9): hard about 130 states; soft,
-# warm calls with 3e-2 moves, medians of 5 alternated runs at 100 states 1.32 ms dense
-# against 0.94 ms sparse, about even at 64 and 81 states. Read when an Op is first
-# compiled in a process.
-DENSE_MAX_STATES = 100
-DENSE_MAX_STATES_SOFT = 64
-MAX_POLICY_ITER = 1000
-# Relative accuracy of the first (intermediate) policy evaluation of a warm call, and of
-# the adjoint solve (the gradient needs less than the values' 1e-12). Measured per warm
-# call at 10^4 states (gamma 0.95, 1e-3 moves): 14.4 GMRES iterations with 1e-8, 12.5
-# with 1e-4; 1e-2 is too loose (a policy-iteration step more: 4.45 solves against 3.45).
-LOOSE_RTOL = 1e-4
-ADJOINT_RTOL = 1e-10
-# A sparse factor of a deterministic policy is patched before a solve where the actions
-# changed, and renewed instead when more changed than this many (or than 10% of the
-# states, if that is more).
-MAX_STALE_ROWS = 500
-# ... together with the rows that read them through L up to this many links away (the
-# factor is then almost as good as a fresh one; see _numba_kernels.ilut_patch_rows)
-PATCH_DEPTH = 2
-# Price of an ILUT factorisation in entries of a triangular solve: per multiply-add and per
-# row (measured on gridworlds of 400 to 10^4 states, 2-core x86: 24 ns per multiply-add and
-# 0.4 us per row against 7.5 ns per entry of a solve).
-FACTOR_WORK_COST = 3.2
-FACTOR_ROW_COST = 53.0
-MAX_NEWTON_ITER = 200
-NEWTON_FORCING_MAX = 0.1  # the loosest relative accuracy of a Newton step's solve
+# The tunables (dense/sparse thresholds, tolerances, iteration limits, the ILU and GMRES
+# parameters) are the numba_* and shared fields of pymc_birl.ops.solver.SolverConfig. They
+# are read from the default config when an Op is first compiled in a process (its _Spec is
+# created then) and written into every per-thread state of the Op, where native code reads
+# them at run time.
 # Keep at most this many per-thread states per Op (threads come and go; an evicted state
 # only costs a cold start).
 MAX_THREAD_STATES = 64
@@ -128,6 +119,38 @@ class _Spec:
     indices: np.ndarray
     data: np.ndarray
     keep: np.ndarray
+    bellman: str
+    config: np.ndarray  # the SolverConfig values, by meta slot (see _CONFIG_SLOTS)
+
+
+# which SolverConfig field goes into which meta slot of a state
+_CONFIG_SLOTS = (
+    (K.M_C_TIE_SLACK, "numba_tie_slack"),
+    (K.M_C_MAX_PI, "max_policy_iter"),
+    (K.M_C_MAX_NEWTON, "max_newton_iter"),
+    (K.M_C_SOFT_TOL, "soft_tol"),
+    (K.M_C_STALL_TOL, "stall_tol"),
+    (K.M_C_STALL_RATIO, "stall_ratio"),
+    (K.M_C_SOLVE_RTOL, "solve_rtol"),
+    (K.M_C_LOOSE_RTOL, "numba_loose_rtol"),
+    (K.M_C_ADJOINT_RTOL, "numba_adjoint_rtol"),
+    (K.M_C_FORCING_MAX, "numba_newton_forcing_max"),
+    (K.M_C_MAX_STALE, "numba_max_stale_rows"),
+    (K.M_C_PATCH_DEPTH, "numba_patch_depth"),
+    (K.M_C_WORK_COST, "numba_factor_work_cost"),
+    (K.M_C_ROW_COST, "numba_factor_row_cost"),
+    (K.M_C_ILU_DROP, "numba_ilu_drop"),
+    (K.M_C_ILU_RETRY, "numba_ilu_retry_factor"),
+    (K.M_C_GMRES_RESTART, "numba_gmres_restart"),
+    (K.M_C_GMRES_CYCLES, "numba_gmres_cycles"),
+)
+
+
+def _config_values(config: SolverConfig) -> np.ndarray:
+    meta = np.zeros(K.N_META)
+    for slot, name in _CONFIG_SLOTS:
+        meta[slot] = float(getattr(config, name))
+    return meta
 
 
 _SPECS: dict[int, _Spec] = {}
@@ -135,8 +158,20 @@ _STATES: dict[int, OrderedDict[int, list]] = {}
 _LOCK = threading.Lock()
 
 
-def _dense_max_states(bellman: str) -> int:
-    return DENSE_MAX_STATES if bellman == "hard" else DENSE_MAX_STATES_SOFT
+def _dense_max_states(bellman: str, config: SolverConfig | None = None) -> int:
+    config = config or solver_config()
+    if bellman == "hard":
+        return config.numba_dense_max_states
+    return config.numba_dense_max_states_soft
+
+
+def __getattr__(name: str) -> int:
+    # the thresholds' old module-level names, now read from the default SolverConfig
+    if name == "DENSE_MAX_STATES":
+        return solver_config().numba_dense_max_states
+    if name == "DENSE_MAX_STATES_SOFT":
+        return solver_config().numba_dense_max_states_soft
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _op_id(op) -> int:
@@ -150,6 +185,7 @@ def _spec_for(op) -> tuple[int, _Spec]:
     with _LOCK:
         spec = _SPECS.get(op_id)
         if spec is None:
+            config = solver_config()
             mdp = op.mdp
             n_s, n_a = mdp.n_states, mdp.n_actions
             keep = (~mdp.terminal_mask).astype(np.float64)
@@ -168,11 +204,13 @@ def _spec_for(op) -> tuple[int, _Spec]:
                 key=f"{op.bellman}:{n_s}x{n_a}",
                 n_states=n_s,
                 n_actions=n_a,
-                dense_mode=op.dynamic_transitions or n_s <= _dense_max_states(op.bellman),
+                dense_mode=op.dynamic_transitions or n_s <= _dense_max_states(op.bellman, config),
                 indptr=indptr,
                 indices=indices,
                 data=data,
                 keep=keep,
+                bellman=op.bellman,
+                config=_config_values(config),
             )
             _SPECS[op_id] = spec
     return op_id, spec
@@ -191,7 +229,7 @@ def _new_state(spec: _Spec) -> list:
     floats[K.F_V] = np.zeros(n_s)
     floats[K.F_Q] = np.zeros(n_s * n_a)
     floats[K.F_Y] = np.zeros(n_s)
-    floats[K.F_META] = np.zeros(K.N_META)
+    floats[K.F_META] = spec.config.copy()
     floats[K.F_META][K.M_DENSE_MODE] = float(spec.dense_mode)
     floats[K.F_META][K.M_BASE_ITERS] = -1.0
     floats[K.F_DENSE_LU] = np.zeros(n_s * n_s) if spec.dense_mode else empty_f
@@ -242,12 +280,15 @@ def _fetch(op_id: int) -> tuple[tuple, tuple, int]:
     try:
         _pin_thread_state()
         ints, floats = _thread_state(op_id)
+        _LAST_OP.op_id = op_id
+        warm_start.note_solve("numba")
     except Exception:  # never let an exception cross the C boundary
         _log.exception("q_star (numba): no state for op %s", op_id)
         return _EMPTY_INTS, _EMPTY_FLOATS, 0
     return tuple(ints), tuple(floats), 1
 
 
+_LAST_OP = threading.local()
 _EMPTY_INTS = tuple(np.zeros(0, dtype=np.int64) for _ in range(K.N_INTS))
 _EMPTY_FLOATS = tuple(np.zeros(0) for _ in range(K.N_FLOATS))
 
@@ -267,6 +308,90 @@ def clear_cache() -> None:
     """Forget every thread's warm starts and factors (for benchmarks of cold calls)."""
     with _LOCK:
         _STATES.clear()
+
+
+def _this_threads_states() -> dict[int, list]:
+    tid = threading.get_ident()
+    with _LOCK:
+        return {op_id: states[tid] for op_id, states in _STATES.items() if tid in states}
+
+
+class _NumbaWarmStart:
+    """The numba backend's side of :mod:`pymc_birl.ops.warm_start`.
+
+    A saved warm start is a copy of the parts of this thread's states that the next solve
+    starts from (last actions, values, Q, policy and ``T V``); the factors stay: each
+    records the policy it was built for, and the solver renews or patches it when that is
+    not the policy being evaluated.
+    """
+
+    def save(self) -> dict[int, tuple]:
+        out = {}
+        for op_id, (ints, floats) in _this_threads_states().items():
+            meta = floats[K.F_META]
+            out[op_id] = (
+                ints[K.I_ACTIONS].copy(),
+                floats[K.F_V].copy(),
+                floats[K.F_Q].copy(),
+                floats[K.F_POLICY].copy(),
+                floats[K.F_TV].copy(),
+                float(meta[K.M_HAS_WARM]),
+                float(meta[K.M_TV_VALID]),
+                _SPECS[op_id].n_actions,
+            )
+        return out
+
+    def restore(self, saved: object | None) -> None:
+        saved = dict(saved or {})
+        current = _this_threads_states()
+        for op_id, (_ints, floats) in current.items():
+            if op_id not in saved:
+                floats[K.F_META][K.M_HAS_WARM] = 0.0
+                floats[K.F_META][K.M_TV_VALID] = 0.0
+        for op_id, part in saved.items():
+            if op_id not in _SPECS:
+                continue
+            ints, floats = current[op_id] if op_id in current else _thread_state(op_id)
+            actions, v, q, policy, tv, has_warm, tv_valid, _n_a = part
+            ints[K.I_ACTIONS][:] = actions
+            floats[K.F_V][:] = v
+            floats[K.F_Q][:] = q
+            floats[K.F_POLICY][:] = policy
+            floats[K.F_TV][:] = tv
+            floats[K.F_META][K.M_HAS_WARM] = has_warm
+            floats[K.F_META][K.M_TV_VALID] = tv_valid
+
+    def clear(self) -> None:
+        clear_cache()
+
+    def last_stats(self) -> SolverStats | None:
+        op_id = getattr(_LAST_OP, "op_id", None)
+        if op_id is None:
+            return None
+        state = _this_threads_states().get(op_id)
+        if state is None:
+            return None
+        spec = _SPECS[op_id]
+        meta = state[1][K.F_META]
+        if meta[K.M_CALLS] == 0.0 or meta[K.M_HAS_WARM] != 1.0:
+            return None
+        return SolverStats(
+            backend="numba",
+            bellman=spec.bellman,
+            iterations=int(meta[K.M_LAST_ITERS]),
+            policy=state[1][K.F_POLICY].reshape(spec.n_states, spec.n_actions).copy(),
+            warm=bool(meta[K.M_LAST_WARM] == 1.0),
+            forward_calls=int(meta[K.M_CALLS]),
+        )
+
+
+def _saved_policies(saved: object) -> tuple[np.ndarray, ...]:
+    return tuple(
+        part[3].reshape(-1, part[7]).copy() for part in dict(saved).values() if part[5] == 1.0
+    )
+
+
+warm_start.register_backend("numba", _NumbaWarmStart(), _saved_policies)
 
 
 def solver_stats() -> dict[str, dict[str, float]]:
@@ -333,7 +458,7 @@ def _refactor(op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, in
     # applies the factor, M and a few vector operations)
     n_lu = lp[n_s] + up[n_s] + n_s  # entries of the factor (its pools have room beyond)
     per_iteration = n_lu + mi.size + 6.0 * n_s
-    price = FACTOR_WORK_COST * work + FACTOR_ROW_COST * n_s + 2.0 * mi.size + 2.0 * n_lu
+    price = meta[K.M_C_WORK_COST] * work + meta[K.M_C_ROW_COST] * n_s + 2.0 * mi.size + 2.0 * n_lu
     meta[K.M_BUDGET] = min(max(price / per_iteration, 2.0), 1000.0)
     ok = C.store_state(op_id, ints, floats)
     return ints, floats, ok == 1
@@ -358,7 +483,7 @@ def _patch(op_id, indptr, indices, data, n_a, actions, gamma, ints, floats, rows
         floats[K.F_UD],
         used,
         rows,
-        PATCH_DEPTH,
+        int(meta[K.M_C_PATCH_DEPTH]),
         indptr,
         indices,
         data,
@@ -458,7 +583,7 @@ def _solve(  # noqa: C901
         for i in range(actions.size):
             if fa[i] != actions[i]:
                 changed += 1
-        if changed > max(MAX_STALE_ROWS, actions.size // 10):
+        if changed > max(int(meta[K.M_C_MAX_STALE]), actions.size // 10):
             renew = True
         elif changed > 0:
             rows = np.empty(changed, dtype=np.int64)
@@ -475,7 +600,18 @@ def _solve(  # noqa: C901
             meta = floats[K.F_META]
     if renew:
         ints, floats, ok = _refactor(
-            op_id, indptr, indices, data, n_a, hard, actions, probs, gamma, ints, floats, K.ILU_DROP
+            op_id,
+            indptr,
+            indices,
+            data,
+            n_a,
+            hard,
+            actions,
+            probs,
+            gamma,
+            ints,
+            floats,
+            meta[K.M_C_ILU_DROP],
         )
         if not ok:
             return ints, floats, FAIL_FACTORIZATION
@@ -492,7 +628,9 @@ def _solve(  # noqa: C901
     # one restart cycle with a stale factor; if that is not enough, a fresh factor, then a
     # fresh factor with (almost) no dropping
     total = 0
-    drop = K.ILU_DROP
+    drop = meta[K.M_C_ILU_DROP]
+    cycles = int(meta[K.M_C_GMRES_CYCLES])
+    restart = int(meta[K.M_C_GMRES_RESTART])
     attempt = 0
     while True:
         its, ok = K.gmres(
@@ -510,13 +648,14 @@ def _solve(  # noqa: C901
             b,
             x,
             tol,
-            K.GMRES_CYCLES if renew else 1,
+            cycles if renew else 1,
+            restart,
         )
         total += its
         if ok or attempt == 2:
             break
         if renew:
-            drop *= K.ILU_RETRY_FACTOR
+            drop *= meta[K.M_C_ILU_RETRY]
         renew = True
         attempt += 1
         ints, floats, factored = _refactor(
@@ -542,13 +681,13 @@ def _solve(  # noqa: C901
 # 10^4-state hard call 15% faster than with calls); the kernels' inner-loop helpers are not
 # (see _numba_kernels).
 @numba.njit(cache=True, inline="always")
-def _improve(q, actions, n_s, n_a):
+def _improve(q, actions, n_s, n_a, tie_slack):
     """Greedy policy improvement in place; returns whether an action changed.
 
-    The current action is kept unless another is better by more than rounding: without
-    this, ties make the policy flip between equivalent actions forever.
+    The current action is kept unless another is better by more than ``tie_slack``
+    (relative): without this, ties make the policy flip between equivalent actions forever.
     """
-    slack = K.HARD_SLACK * max(1.0, K._inf_norm(q))
+    slack = tie_slack * max(1.0, K._inf_norm(q))
     changed = False
     for s in range(n_s):
         cur = q[s * n_a + actions[s]]
@@ -565,10 +704,18 @@ def _improve(q, actions, n_s, n_a):
 
 
 @numba.njit(cache=True, inline="always")
-def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q):
-    """Policy iteration into ``q`` (flat); updates the thread's warm start."""
+def _forward_hard(
+    op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q, pol
+):
+    """Policy iteration into ``q`` and its policy into ``pol`` (flat); updates the thread's
+    warm start."""
     meta = floats[K.F_META]
     meta[K.M_CALLS] += 1.0
+    meta[K.M_LAST_WARM] = meta[K.M_HAS_WARM]
+    tie_slack = meta[K.M_C_TIE_SLACK]
+    max_iter = int(meta[K.M_C_MAX_PI])
+    solve_rtol = meta[K.M_C_SOLVE_RTOL]
+    loose_rtol = meta[K.M_C_LOOSE_RTOL]
     actions = np.empty(n_s, dtype=np.int64)
     v = np.zeros(n_s)
     empty = np.zeros(0)
@@ -585,22 +732,22 @@ def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, 
             K.csr_matvec(indptr, indices, data, v, tv_old)
         for i in range(n_s * n_a):
             q[i] = r[i] + gamma * tv_old[i]
-        _improve(q, actions, n_s, n_a)
+        _improve(q, actions, n_s, n_a, tie_slack)
     else:
         K.argmax_rows(r, n_s, n_a, actions)
     meta[K.M_TV_VALID] = 0.0
     # The first evaluation of a warm call is usually followed by more flips: it is solved
-    # to LOOSE_RTOL only, and every later one (and a final refinement) to SOLVE_RTOL.
+    # to the loose tolerance only, and every later one (and a final refinement) to solve_rtol.
     loose = meta[K.M_HAS_WARM] == 1.0 and not dense_mode
     it = 0
     while True:
-        if it == MAX_POLICY_ITER:
+        if it >= max_iter:
             return FAIL_POLICY_ITERATION
         it += 1
         for s in range(n_s):
             b[s] = r[s * n_a + actions[s]]
         scale = max(1.0, K._inf_norm(b), K._inf_norm(v))
-        tol = (LOOSE_RTOL if loose else K.SOLVE_RTOL) * (1.0 - gamma) * scale
+        tol = (loose_rtol if loose else solve_rtol) * (1.0 - gamma) * scale
         ints, floats, status = _solve(
             op_id,
             indptr,
@@ -624,7 +771,7 @@ def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, 
         K.csr_matvec(indptr, indices, data, v, tv)
         for i in range(n_s * n_a):
             q[i] = r[i] + gamma * tv[i]
-        changed = _improve(q, actions, n_s, n_a)
+        changed = _improve(q, actions, n_s, n_a, tie_slack)
         if not changed and not loose:
             break
         loose = False
@@ -635,6 +782,7 @@ def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, 
         fv[s] = q[s * n_a + actions[s]]
     floats[K.F_Q][:] = q
     K.one_hot(actions, n_a, floats[K.F_POLICY])
+    pol[:] = floats[K.F_POLICY]
     meta[K.M_HAS_WARM] = 1.0
     meta[K.M_LAST_ITERS] = it
     return OK
@@ -642,11 +790,19 @@ def _forward_hard(op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, 
 
 @numba.njit(cache=True, inline="always")
 def _forward_soft(
-    op_id, r, gamma, beta, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q
+    op_id, r, gamma, beta, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q, pol
 ):
-    """Newton's method on the soft Bellman equation into ``q`` (flat)."""
+    """Newton's method on the soft Bellman equation into ``q`` and its policy into ``pol``
+    (flat)."""
     meta = floats[K.F_META]
     meta[K.M_CALLS] += 1.0
+    meta[K.M_LAST_WARM] = meta[K.M_HAS_WARM]
+    max_iter = int(meta[K.M_C_MAX_NEWTON])
+    soft_tol = meta[K.M_C_SOFT_TOL]
+    stall_tol = meta[K.M_C_STALL_TOL]
+    stall_ratio = meta[K.M_C_STALL_RATIO]
+    solve_rtol = meta[K.M_C_SOLVE_RTOL]
+    forcing_max = meta[K.M_C_FORCING_MAX]
     v = np.zeros(n_s)
     if meta[K.M_HAS_WARM] == 1.0:
         v[:] = floats[K.F_V]
@@ -677,19 +833,19 @@ def _forward_soft(
         fnorm = K._inf_norm(f)
         residual = fnorm / scale
         # the stopping rule of planning.soft_newton_iteration
-        stalled = residual < 1e-9 and residual > 0.5 * last
+        stalled = residual < stall_tol and residual > stall_ratio * last
         last = residual
-        if residual <= 1e-13 or stalled:
+        if residual <= soft_tol or stalled:
             break
-        if it == MAX_NEWTON_ITER:
+        if it >= max_iter:
             return FAIL_NEWTON
         it += 1
         # inexact Newton: the inner accuracy tightens with the outer residual, as
         # sqrt(residual) (a forcing term of order 1.5, Eisenstat & Walker 1996): per warm
         # call at 400 states (gamma 0.9, 3e-2 moves) 22.7 GMRES iterations against 28.5
         # with 1e-2 * residual, for about 4.3 Newton steps instead of 4.2
-        forcing = min(NEWTON_FORCING_MAX, np.sqrt(residual))
-        tol = (1.0 - gamma) * max(1e-2 * K.SOLVE_RTOL * scale, forcing * fnorm)
+        forcing = min(forcing_max, np.sqrt(residual))
+        tol = (1.0 - gamma) * max(1e-2 * solve_rtol * scale, forcing * fnorm)
         delta[:] = 0.0
         ints, floats, status = _solve(
             op_id,
@@ -717,6 +873,7 @@ def _forward_soft(
     floats[K.F_V][:] = v_new
     floats[K.F_Q][:] = q
     floats[K.F_POLICY][:] = probs
+    pol[:] = probs
     meta[K.M_HAS_WARM] = 1.0
     meta[K.M_LAST_ITERS] = it
     return OK
@@ -726,6 +883,7 @@ def _forward_soft(
 def _adjoint(
     op_id,
     q,
+    pol_in,
     g,
     gamma,
     beta,
@@ -741,12 +899,26 @@ def _adjoint(
     lam,
     scalars,
 ):
-    """The implicit VJP into ``lam`` (flat) and ``scalars = (g_gamma, g_beta)``.
+    """The implicit VJP at the solution ``(q, pol_in)`` (the forward's outputs) into
+    ``lam`` (flat) and ``scalars = (g_gamma, g_beta)``.
 
     Returns ``(status, v)``.
     """
     meta = floats[K.F_META]
     meta[K.M_GRAD_CALLS] += 1.0
+    actions = np.empty(n_s if hard else 0, dtype=np.int64)
+    probs = np.empty(n_s * n_a)
+    v = np.empty(n_s)
+    if hard:
+        K.argmax_rows(pol_in, n_s, n_a, actions)
+        K.one_hot(actions, n_a, probs)
+        for s in range(n_s):
+            v[s] = q[s * n_a + actions[s]]
+    else:
+        K.soft_values_and_policy(q, n_s, n_a, beta, v, probs)
+        probs[:] = pol_in
+    # whether this is the stored solution: then T V below is the stored V's, which the
+    # next forward's first step reuses (the gradient itself never needs the match)
     matched = meta[K.M_HAS_WARM] == 1.0
     if matched:
         fq = floats[K.F_Q]
@@ -754,21 +926,14 @@ def _adjoint(
             if fq[i] != q[i]:
                 matched = False
                 break
+    if matched and hard:
+        fa = ints[K.I_ACTIONS]
+        for s in range(n_s):
+            if fa[s] != actions[s]:
+                matched = False
+                break
     if matched:
         meta[K.M_GRAD_MATCHED] += 1.0
-    actions = np.empty(n_s if hard else 0, dtype=np.int64)
-    probs = np.empty(n_s * n_a)
-    v = np.empty(n_s)
-    if hard:
-        if matched:
-            actions[:] = ints[K.I_ACTIONS]
-        else:
-            K.argmax_rows(q, n_s, n_a, actions)
-        K.one_hot(actions, n_a, probs)
-        for s in range(n_s):
-            v[s] = q[s * n_a + actions[s]]
-    else:
-        K.soft_values_and_policy(q, n_s, n_a, beta, v, probs)
     c = np.empty(n_s)
     K.csr_rmatvec(indptr, indices, data, g, c)
     for s in range(n_s):
@@ -777,7 +942,7 @@ def _adjoint(
     if meta[K.M_HAS_Y] == 1.0:
         y[:] = floats[K.F_Y]
     scale = max(1.0, K._inf_norm(c), K._inf_norm(y))
-    tol = ADJOINT_RTOL * (1.0 - gamma) * scale
+    tol = floats[K.F_META][K.M_C_ADJOINT_RTOL] * (1.0 - gamma) * scale
     ints, floats, status = _solve(
         op_id,
         indptr,
@@ -879,7 +1044,7 @@ def _solver(op_id, mode, flags, n_s, n_a, p_r, p_q, p_g, p_t, p_lam, p_gt, p_sc,
     if ok != 1:
         return FAIL_STATE
     # the solver's choices come from this process's state, never from compiled-in constants
-    # (a graph loaded from the disk cache may predate a change of DENSE_MAX_STATES)
+    # (a graph loaded from the disk cache may predate a change of the SolverConfig)
     dense_mode = floats[K.F_META][K.M_DENSE_MODE] == 1.0
     if (
         floats[K.F_V].size != n_s
@@ -899,19 +1064,35 @@ def _solver(op_id, mode, flags, n_s, n_a, p_r, p_q, p_g, p_t, p_lam, p_gt, p_sc,
     q = numba.carray(_as_voidptr(p_q), (n_s * n_a,), np.float64)
     if mode == 0:
         r = numba.carray(_as_voidptr(p_r), (n_s * n_a,), np.float64)
+        pol = numba.carray(_as_voidptr(p_lam), (n_s * n_a,), np.float64)
         if hard:
             return _forward_hard(
-                op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q
+                op_id, r, gamma, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q, pol
             )
         return _forward_soft(
-            op_id, r, gamma, beta, indptr, indices, data, n_s, n_a, dense_mode, ints, floats, q
+            op_id,
+            r,
+            gamma,
+            beta,
+            indptr,
+            indices,
+            data,
+            n_s,
+            n_a,
+            dense_mode,
+            ints,
+            floats,
+            q,
+            pol,
         )
+    pol_in = numba.carray(_as_voidptr(p_r), (n_s * n_a,), np.float64)
     g = numba.carray(_as_voidptr(p_g), (n_s * n_a,), np.float64)
     lam = numba.carray(_as_voidptr(p_lam), (n_s * n_a,), np.float64)
     scalars = numba.carray(_as_voidptr(p_sc), (2,), np.float64)
     status, v = _adjoint(
         op_id,
         q,
+        pol_in,
         g,
         gamma,
         beta,
@@ -945,11 +1126,11 @@ SOLVER_SIGNATURE = types.int64(
     types.int64,  # flags: FLAG_HARD | FLAG_DYNAMIC
     types.int64,  # S
     types.int64,  # A
-    _P,  # reward (S, A), C order (forward)
+    _P,  # reward (S, A), C order (forward); the forward's policy (S, A) (gradient)
     _P,  # Q (S, A): output of the forward, input of the gradient
     _P,  # cotangent of Q (S, A) (gradient)
     _P,  # transitions (S, A, S) (dynamic only)
-    _P,  # out: cotangent of the reward (S, A) (gradient)
+    _P,  # out: the policy (S, A) (forward); the cotangent of the reward (S, A) (gradient)
     _P,  # out: cotangent of the transitions (S, A, S) (gradient, dynamic only)
     _P,  # out: (g_discount, g_beta) (gradient)
     types.float64,  # discount
@@ -1020,13 +1201,14 @@ def _raise_for(status):
 def _run_forward(op_id, flags, n_s, n_a, reward, gamma, beta, transitions):
     r = np.ascontiguousarray(reward)
     if not (_all_finite(r) and np.isfinite(beta)):
-        return np.full((n_s, n_a), np.nan)
+        return np.full((n_s, n_a), np.nan), np.full((n_s, n_a), np.nan)
     if not (gamma >= 0.0 and gamma < 1.0):
         raise ValueError("q_star: discount must lie in [0, 1)")
     if (flags & FLAG_HARD) == 0 and not beta > 0.0:
         raise ValueError("q_star: beta must be positive for bellman='soft'")
     t = np.ascontiguousarray(transitions)
     q = np.empty((n_s, n_a))
+    policy = np.empty((n_s, n_a))
     solver = _solver_fn()
     null = np.uintp(0)
     status = solver(
@@ -1039,22 +1221,23 @@ def _run_forward(op_id, flags, n_s, n_a, reward, gamma, beta, transitions):
         np.uintp(q.ctypes.data),
         null,
         np.uintp(t.ctypes.data),
-        null,
+        np.uintp(policy.ctypes.data),
         null,
         null,
         np.float64(gamma),
         np.float64(beta),
     )
     _raise_for(status)
-    return q
+    return q, policy
 
 
 @numba.njit(cache=True)
-def _run_gradient(op_id, flags, n_s, n_a, q_in, g_in, gamma, beta, transitions):
+def _run_gradient(op_id, flags, n_s, n_a, q_in, policy_in, g_in, gamma, beta, transitions):
     q = np.ascontiguousarray(q_in)
+    policy = np.ascontiguousarray(policy_in)
     dynamic = (flags & FLAG_DYNAMIC) != 0
     g_t = np.empty((n_s, n_a, n_s) if dynamic else (0, 0, 0))
-    if not _all_finite(q):
+    if not (_all_finite(q) and _all_finite(policy)):
         g_t[:] = np.nan
         return np.full((n_s, n_a), np.nan), np.nan, np.nan, g_t
     g = np.ascontiguousarray(g_in)
@@ -1068,7 +1251,7 @@ def _run_gradient(op_id, flags, n_s, n_a, q_in, g_in, gamma, beta, transitions):
         np.int64(flags),
         np.int64(n_s),
         np.int64(n_a),
-        np.uintp(0),
+        np.uintp(policy.ctypes.data),
         np.uintp(q.ctypes.data),
         np.uintp(g.ctypes.data),
         np.uintp(t.ctypes.data),
@@ -1179,9 +1362,9 @@ def _make_gradient(op):
     if hard and not dynamic:
 
         @numba.njit
-        def q_star_grad_hard(reward, discount, q, g_q):
+        def q_star_grad_hard(reward, discount, q, policy, g_q):
             lam, g_gamma, _gb, _gt = _run_gradient(
-                op_id, flags, n_s, n_a, q, g_q, discount.item(), 1.0, np.zeros((0, 0, 0))
+                op_id, flags, n_s, n_a, q, policy, g_q, discount.item(), 1.0, np.zeros((0, 0, 0))
             )
             return lam, np.asarray(g_gamma)
 
@@ -1189,9 +1372,9 @@ def _make_gradient(op):
     if hard:
 
         @numba.njit
-        def q_star_grad_hard_dynamic(reward, discount, transitions, q, g_q):
+        def q_star_grad_hard_dynamic(reward, discount, transitions, q, policy, g_q):
             lam, g_gamma, _gb, g_t = _run_gradient(
-                op_id, flags, n_s, n_a, q, g_q, discount.item(), 1.0, transitions
+                op_id, flags, n_s, n_a, q, policy, g_q, discount.item(), 1.0, transitions
             )
             return lam, np.asarray(g_gamma), g_t
 
@@ -1199,18 +1382,27 @@ def _make_gradient(op):
     if not dynamic:
 
         @numba.njit
-        def q_star_grad_soft(reward, discount, beta, q, g_q):
+        def q_star_grad_soft(reward, discount, beta, q, policy, g_q):
             lam, g_gamma, g_beta, _gt = _run_gradient(
-                op_id, flags, n_s, n_a, q, g_q, discount.item(), beta.item(), np.zeros((0, 0, 0))
+                op_id,
+                flags,
+                n_s,
+                n_a,
+                q,
+                policy,
+                g_q,
+                discount.item(),
+                beta.item(),
+                np.zeros((0, 0, 0)),
             )
             return lam, np.asarray(g_gamma), np.asarray(g_beta)
 
         return q_star_grad_soft
 
     @numba.njit
-    def q_star_grad_soft_dynamic(reward, discount, beta, transitions, q, g_q):
+    def q_star_grad_soft_dynamic(reward, discount, beta, transitions, q, policy, g_q):
         lam, g_gamma, g_beta, g_t = _run_gradient(
-            op_id, flags, n_s, n_a, q, g_q, discount.item(), beta.item(), transitions
+            op_id, flags, n_s, n_a, q, policy, g_q, discount.item(), beta.item(), transitions
         )
         return lam, np.asarray(g_gamma), np.asarray(g_beta), g_t
 

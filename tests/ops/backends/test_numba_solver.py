@@ -8,6 +8,7 @@ import pytest
 
 from pymc_birl import envs, q_star
 from pymc_birl import planning as P
+from pymc_birl.ops.solver import solver_config
 
 
 def test_warm_hard_calls_patch_the_factor_where_actions_flipped(rng):
@@ -19,7 +20,7 @@ def test_warm_hard_calls_patch_the_factor_where_actions_flipped(rng):
     from pymc_birl.ops.backends import numba_backend
 
     mdp = envs.gridworld(100, 100, slip=0.1, discount=0.95)  # 10^4 states: ILU + GMRES
-    assert mdp.n_states > numba_backend.DENSE_MAX_STATES
+    assert mdp.n_states > solver_config().numba_dense_max_states
     r = pt.vector("r")
     q = q_star(r, mdp)
     w = rng.normal(size=(mdp.n_states, mdp.n_actions))
@@ -140,13 +141,13 @@ def test_patching_every_row_reproduces_a_fresh_factor(rng):
 
     def fresh(actions):
         m = K.policy_matrix_csr(ip, ix, dx, n_a, True, actions, none, gamma, n)
-        return K.ilut(*m, n, K.ILU_DROP)
+        return K.ilut(*m, n, solver_config().numba_ilu_drop)
 
     f_old, f_new = fresh(old), fresh(new)
     state = _pools(f_old)
     used = np.array([f_old[0][-1], f_old[3][-1]], dtype=np.int64)
     li, lx, ui, ux, reallocated = K.ilut_patch_rows(
-        *state, used, np.arange(n), 0, ip, ix, dx, n_a, new, gamma, K.ILU_DROP
+        *state, used, np.arange(n), 0, ip, ix, dx, n_a, new, gamma, solver_config().numba_ilu_drop
     )
     assert reallocated
     ls, le, _, _, us, ue, _, _, ud = state
@@ -182,17 +183,30 @@ def test_a_patched_factor_preconditions_almost_like_a_fresh_one(rng, n_flips):
 
     def iterations(state):
         ls, le, li, lx, us, ue, ui, ux, ud = state
-        ints, floats = NB._new_state(NB._Spec("test", n, n_a, False, ip, ix, dx, np.ones(n)))
+        ints, floats = NB._new_state(
+            NB._Spec(
+                "test",
+                n,
+                n_a,
+                False,
+                ip,
+                ix,
+                dx,
+                np.ones(n),
+                "hard",
+                NB._config_values(solver_config()),
+            )
+        )
         ints[K.I_LP], ints[K.I_LE], ints[K.I_LI], ints[K.I_UP], ints[K.I_UE], ints[K.I_UI] = (
             ls, le, li, us, ue, ui
         )  # fmt: skip
         floats[K.F_LX], floats[K.F_UX], floats[K.F_UD] = lx, ux, ud
         floats[K.F_META][K.M_FACTOR_KIND] = K.FACTOR_SPARSE
         x = np.zeros(n)
-        tol = K.SOLVE_RTOL * (1.0 - gamma) * max(1.0, np.abs(b).max())
+        tol = solver_config().solve_rtol * (1.0 - gamma) * max(1.0, np.abs(b).max())
         its, ok = K.gmres(
             ip, ix, dx, n_a, True, new, none, gamma, False, tuple(ints), tuple(floats), b, x,
-            tol, K.GMRES_CYCLES,
+            tol, solver_config().numba_gmres_cycles, solver_config().numba_gmres_restart,
         )  # fmt: skip
         assert ok
         v = np.linalg.solve(
@@ -205,14 +219,24 @@ def test_a_patched_factor_preconditions_almost_like_a_fresh_one(rng, n_flips):
 
     def fresh(actions):
         m = K.policy_matrix_csr(ip, ix, dx, n_a, True, actions, none, gamma, n)
-        return K.ilut(*m, n, K.ILU_DROP)
+        return K.ilut(*m, n, solver_config().numba_ilu_drop)
 
     f_old = fresh(old)
     stale = iterations(_pools(f_old))
     patched_state = _pools(f_old)
     used = np.array([f_old[0][-1], f_old[3][-1]], dtype=np.int64)
     li, lx, ui, ux, _ = K.ilut_patch_rows(
-        *patched_state, used, flipped, NB.PATCH_DEPTH, ip, ix, dx, n_a, new, gamma, K.ILU_DROP
+        *patched_state,
+        used,
+        flipped,
+        solver_config().numba_patch_depth,
+        ip,
+        ix,
+        dx,
+        n_a,
+        new,
+        gamma,
+        solver_config().numba_ilu_drop,
     )
     patched_state[2], patched_state[3], patched_state[6], patched_state[7] = li, lx, ui, ux
     patched = iterations(patched_state)
@@ -229,7 +253,7 @@ def test_warm_soft_calls_stay_exact_with_loose_newton_steps(rng):
     from pymc_birl.ops.backends import numba_backend
 
     mdp = envs.gridworld(15, 15, slip=0.1, discount=0.9)  # 225 states: ILU + GMRES
-    assert mdp.n_states > numba_backend.DENSE_MAX_STATES_SOFT
+    assert mdp.n_states > solver_config().numba_dense_max_states_soft
     beta = 5.0
     r = pt.vector("r")
     q = q_star(r, mdp, bellman="soft", beta=beta)

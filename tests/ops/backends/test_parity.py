@@ -6,6 +6,7 @@ independent of all three Ops: value iteration for Q and central finite differenc
 planner for the gradients; the backends must agree with each other to 1e-8.
 """
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -128,10 +129,13 @@ def test_parity_numba_and_jax_against_c(case, mdps, rng, monkeypatch):
     if _have("jax"):
         modes["JAX"] = _compile(inputs, outputs, "JAX")
         if name == "grid12_sparse":  # also the JAX sparse (GMRES) path
-            from pymc_birl.ops.backends import jax_backend
-
-            monkeypatch.setattr(jax_backend, "DENSE_MAX_STATES_CPU", 50)
-            modes["JAX-sparse"] = _compile(inputs, outputs, "JAX")
+            previous = solver.set_solver_config(
+                dataclasses.replace(solver.solver_config(), jax_dense_max_states_cpu=50)
+            )
+            try:
+                modes["JAX-sparse"] = _compile(inputs, outputs, "JAX")
+            finally:
+                solver.set_solver_config(previous)
     vals = _values(mdp, bellman, kind, dynamic, rng)
     # three nearby points in a row: the warm-started solvers must give the same answers
     for step in range(3):

@@ -10,7 +10,7 @@ import pytensor
 import pytensor.tensor as pt
 import pytest
 
-import pymc_birl.ops.backends as backends
+import pymc_birl.inference.sampling as sampling
 from pymc_birl import envs, q_star
 from pymc_birl.ops.q_star_op import QStar, QStarGrad
 
@@ -75,15 +75,15 @@ def test_registered_in_this_process():
 
 
 def test_available_and_default_sampler():
-    avail = backends.available_samplers()
+    avail = sampling.available_samplers()
     assert avail[-1] == "pymc"
-    assert backends.default_sampler() == avail[0]
-    assert backends.default_sampler(n_states=10) in avail
+    assert sampling.default_sampler() == avail[0]
+    assert sampling.default_sampler(n_states=10) in avail
     # from PYMC_NUTS_MIN_STATES states on, PyMC's NUTS on the native numba Op
-    large = backends.PYMC_NUTS_MIN_STATES
-    assert backends.default_sampler(n_states=large - 1) == avail[0]
+    large = sampling.PYMC_NUTS_MIN_STATES
+    assert sampling.default_sampler(n_states=large - 1) == avail[0]
     expected = "pymc" if importlib.util.find_spec("numba") else avail[0]
-    assert backends.default_sampler(n_states=large) == expected
+    assert sampling.default_sampler(n_states=large) == expected
 
 
 def test_numba_state_is_per_thread_and_clearable():
@@ -180,12 +180,12 @@ def test_sample_helper_picks_a_sampler():
     true[-1] = 1.0
     demos = simulate_demonstrations(mdp, true, beta=5.0, n_trajectories=5, horizon=5, rng=0)
     model = build_birl_model(mdp, demos, beta=5.0, bellman="soft")
-    idata = backends.sample(model, draws=30, tune=30, chains=1, progressbar=False)
+    idata = sampling.sample(model, draws=30, tune=30, chains=1, progressbar=False)
     assert idata.posterior["reward"].shape[-1] == 9
 
 
 def test_sample_helper_compiles_pymc_nuts_with_numba(monkeypatch):
-    """backends.sample(nuts_sampler="pymc") asks PyMC for the numba backend, keeping a mode
+    """sampling.sample(nuts_sampler="pymc") asks PyMC for the numba backend, keeping a mode
     the caller gave; the external samplers get no compile_kwargs."""
     pytest.importorskip("numba")
     import pymc as pm
@@ -193,16 +193,25 @@ def test_sample_helper_compiles_pymc_nuts_with_numba(monkeypatch):
     from pymc_birl import build_birl_model, simulate_demonstrations
 
     seen = []
-    monkeypatch.setattr(pm, "sample", lambda **kwargs: seen.append(kwargs))
+    import arviz as az
+
+    def fake_sample(**kwargs):
+        seen.append(kwargs)
+        return az.from_dict(
+            posterior={"reward": np.zeros((1, 1, 9))},
+            log_likelihood={"actions": np.zeros((1, 1, 3))},
+        )
+
+    monkeypatch.setattr(pm, "sample", fake_sample)
     mdp = envs.gridworld(3, 3, slip=0.1)
     demos = simulate_demonstrations(
         mdp, np.eye(9)[-1], beta=5.0, n_trajectories=2, horizon=3, rng=0
     )
     model = build_birl_model(mdp, demos, beta=5.0)
-    backends.sample(model, nuts_sampler="pymc")
+    sampling.sample(model, nuts_sampler="pymc")
     assert seen[-1]["compile_kwargs"] == {"mode": "NUMBA"}
-    backends.sample(model, nuts_sampler="pymc", compile_kwargs={"mode": "FAST_COMPILE"})
+    sampling.sample(model, nuts_sampler="pymc", compile_kwargs={"mode": "FAST_COMPILE"})
     assert seen[-1]["compile_kwargs"] == {"mode": "FAST_COMPILE"}
-    backends.sample(model, nuts_sampler="nutpie")
+    sampling.sample(model, nuts_sampler="nutpie")
     assert "compile_kwargs" not in seen[-1]
-    assert backends.pymc_compile_kwargs({"mode": "JAX", "x": 1}) == {"mode": "JAX", "x": 1}
+    assert sampling.pymc_compile_kwargs({"mode": "JAX", "x": 1}) == {"mode": "JAX", "x": 1}
