@@ -18,7 +18,9 @@ import xarray as xr
 from matplotlib import colors as mcolors
 from matplotlib import patheffects
 from matplotlib.axes import Axes
+from matplotlib.colors import Colormap
 from matplotlib.figure import Figure
+from matplotlib.image import AxesImage
 from matplotlib.patches import Circle, FancyArrow, Rectangle
 from numpy.typing import ArrayLike
 
@@ -78,7 +80,9 @@ def _grid(mdp: TabularMDP, caller: str) -> tuple[np.ndarray, np.ndarray, tuple[i
     return rc[:, 0], rc[:, 1], (int(rc[:, 0].max()) + 1, int(rc[:, 1].max()) + 1)
 
 
-def _image(values: np.ndarray, rows, cols, shape) -> np.ndarray:
+def _image(
+    values: np.ndarray, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]
+) -> np.ndarray:
     img = np.full(shape, np.nan)
     img[rows, cols] = values
     return img
@@ -103,12 +107,20 @@ def _new_axes(
     return cast(Axes, ax).figure, ax
 
 
-def _draw_cells(ax, img: np.ndarray, *, cmap, vmin: float, vmax: float, wall_mask: np.ndarray):
-    cmap = plt.get_cmap(cmap).with_extremes(bad=_NO_DATA_COLOR)
+def _draw_cells(
+    ax: Axes,
+    img: np.ndarray,
+    *,
+    cmap: str | Colormap,
+    vmin: float,
+    vmax: float,
+    wall_mask: np.ndarray,
+) -> AxesImage:
+    colormap = plt.get_cmap(cmap).with_extremes(bad=_NO_DATA_COLOR)
     n_rows, n_cols = img.shape
     im = ax.imshow(
         np.ma.masked_invalid(img),
-        cmap=cmap,
+        cmap=colormap,
         vmin=vmin,
         vmax=vmax,
         origin="upper",
@@ -128,7 +140,7 @@ def _draw_cells(ax, img: np.ndarray, *, cmap, vmin: float, vmax: float, wall_mas
     return im
 
 
-def _style_grid(ax, shape) -> None:
+def _style_grid(ax: Axes, shape: tuple[int, int]) -> None:
     n_rows, n_cols = shape
     ax.set_xlim(-0.5, n_cols - 0.5)
     ax.set_ylim(n_rows - 0.5, -0.5)
@@ -144,7 +156,7 @@ def _style_grid(ax, shape) -> None:
     ax.set_ylabel("row")
 
 
-def _wall_mask(rows, cols, shape) -> np.ndarray:
+def _wall_mask(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     mask = np.ones(shape, dtype=bool)
     mask[rows, cols] = False
     return mask
@@ -157,7 +169,16 @@ def _limits(values: np.ndarray) -> tuple[float, float]:
     return float(finite.min()), float(finite.max())
 
 
-def _annotate(ax, values, rows, cols, im, fmt: str, *, top: bool = False) -> None:
+def _annotate(
+    ax: Axes,
+    values: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    im: AxesImage,
+    fmt: str,
+    *,
+    top: bool = False,
+) -> None:
     """Write each value in its cell (in the cell's top part when ``top``)."""
     norm, cmap = im.norm, im.cmap
     for v, r, c in zip(values, rows, cols, strict=True):
@@ -176,7 +197,7 @@ def _annotate(ax, values, rows, cols, im, fmt: str, *, top: bool = False) -> Non
         )
 
 
-def _mark_terminals(ax, mdp: TabularMDP, rows, cols) -> None:
+def _mark_terminals(ax: Axes, mdp: TabularMDP, rows: np.ndarray, cols: np.ndarray) -> None:
     for s in mdp.terminal_states:
         ax.add_patch(
             Rectangle(
@@ -302,7 +323,9 @@ def plot_reward_map(
     return fig, axes
 
 
-def _draw_demonstrations(ax, demos: Demonstrations, mdp, rows, cols) -> None:
+def _draw_demonstrations(
+    ax: Axes, demos: Demonstrations, mdp: TabularMDP, rows: np.ndarray, cols: np.ndarray
+) -> None:
     demos.validate(mdp)
     ids = np.unique(demos.trajectory)
     offsets = np.linspace(-0.18, 0.18, len(ids)) if len(ids) > 1 else np.zeros(1)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Hashable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from typing import Any
 
 import numpy as np
@@ -354,7 +354,7 @@ class TabularMDP:
             f"discount={self._discount}, {kind}{extra}{feats})"
         )
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Callable[[dict[str, Any]], TabularMDP], tuple[dict[str, Any]]]:
         return (_rebuild, (self.to_dict(),))
 
     def to_dict(self) -> dict[str, Any]:
@@ -499,7 +499,9 @@ def _check_transitions(t: Any) -> tuple[Any, int, int, bool]:
     return t, n_states, n_actions, is_sparse
 
 
-def _make_self_loops(t2d, terminal: np.ndarray, n_actions: int, is_sparse: bool):
+def _make_self_loops(
+    t2d: np.ndarray | sp.spmatrix, terminal: np.ndarray, n_actions: int, is_sparse: bool
+) -> np.ndarray | sp.spmatrix:
     n_states = terminal.size
     rows = np.flatnonzero(np.repeat(terminal, n_actions))
     states = rows // n_actions
