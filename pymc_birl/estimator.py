@@ -135,7 +135,7 @@ class BIRL:
         return self.idata
 
     # ------------------------------------------------------------------ using the fit
-    def sample_posterior_predictive(self, *, random_seed: Any = None, **kwargs: Any):
+    def sample_posterior_predictive(self, *, random_seed: RandomSeed = None, **kwargs: Any):
         """Simulated expert actions at the demonstrated states, added to ``self.idata``."""
         idata = self._require_fit()
         with self.model:
