@@ -274,14 +274,14 @@ def _section_backends(name: str, payload: dict) -> str:
         order = {s: i for i, s in enumerate(samplers)}
         body = []
         for r in sorted(rows, key=lambda r: (r["states"], order[r["sampler"]])):
-            name = SAMPLERS.get(r["sampler"], r["sampler"])
+            label = SAMPLERS.get(r["sampler"], r["sampler"])
             if "skipped" in r:
-                body.append([str(r["states"]), name, "skipped", "", "", "", "", "", ""])
+                body.append([str(r["states"]), label, "skipped", "", "", "", "", "", ""])
                 continue
             body.append(
                 [
                     str(r["states"]),
-                    name,
+                    label,
                     f"**{_num(r['ess_per_s'])}**",
                     _num(r["ess_min"]),
                     _num(r["rhat_max"]),
