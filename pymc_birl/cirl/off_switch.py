@@ -58,6 +58,32 @@ def _check_temperature(temperature: float) -> float:
     return temperature
 
 
+def _check_belief(belief_mean: ArrayLike, belief_sd: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """The Gaussian belief's mean and sd, broadcast together and checked.
+
+    Every Gaussian-belief function checks the same way, so that a negative or NaN ``sd``
+    is an error everywhere, not a number from one route and an error from another.
+    """
+    mu, sd = np.broadcast_arrays(np.asarray(belief_mean, float), np.asarray(belief_sd, float))
+    bad = ~np.isfinite(mu)
+    if bad.any():
+        raise ValueError(f"belief_mean must be finite, got {mu[bad].ravel()[0]}")
+    bad = ~(np.isfinite(sd) & (sd >= 0))
+    if bad.any():
+        raise ValueError(f"belief_sd must be finite and >= 0, got {sd[bad].ravel()[0]}")
+    return mu, sd
+
+
+def _check_samples(u_samples: ArrayLike) -> np.ndarray:
+    """The flattened samples of ``U_a``; empty or non-finite samples would give NaN values."""
+    u = np.asarray(u_samples, dtype=float).ravel()
+    if u.size == 0:
+        raise ValueError("u_samples must be non-empty")
+    if not np.all(np.isfinite(u)):
+        raise ValueError(f"u_samples must be finite, got {u[~np.isfinite(u)][0]}")
+    return u
+
+
 def human_policy(u: ArrayLike, *, temperature: float = 0.0) -> np.ndarray:
     """``pi_H(u)``: the probability that H lets the action happen.
 
@@ -121,10 +147,7 @@ def _logistic_correction(mu: float, sigma: float, tau: float) -> float:
 
 
 def _delta_gaussian(mu: float, sigma: float, tau: float) -> float:
-    if not np.isfinite(mu):
-        raise ValueError(f"belief_mean must be finite, got {mu}")
-    if not (sigma >= 0 and np.isfinite(sigma)):
-        raise ValueError(f"belief_sd must be finite and >= 0, got {sigma}")
+    """Delta for one belief already checked by :func:`_check_belief`."""
     base = _rational_delta(mu, sigma)
     if tau == 0.0:
         return base
@@ -154,6 +177,12 @@ def off_switch_delta(
         ``E[U (pi_H(U) - 1[U >= 0])]``, a smooth, exponentially decaying integral computed by
         adaptive quadrature to about 1e-12 (at least 1e-8 absolute accuracy).
 
+    Raises
+    ------
+    ValueError
+        If ``belief_mean`` is not finite, ``belief_sd`` is negative or not finite, or
+        ``temperature`` is negative or not finite.
+
     Examples
     --------
     >>> from pymc_birl.cirl import off_switch_delta
@@ -163,7 +192,7 @@ def off_switch_delta(
     (0.0, True)
     """
     tau = _check_temperature(temperature)
-    mu, sd = np.broadcast_arrays(np.asarray(belief_mean, float), np.asarray(belief_sd, float))
+    mu, sd = _check_belief(belief_mean, belief_sd)
     out = np.array(
         [_delta_gaussian(m, s, tau) for m, s in zip(mu.ravel(), sd.ravel(), strict=True)]
     )
@@ -205,9 +234,15 @@ def correction_probability(
     Returns
     -------
     float or ndarray
+
+    Raises
+    ------
+    ValueError
+        If ``belief_mean`` is not finite, ``belief_sd`` is negative or not finite, or
+        ``temperature`` is negative or not finite.
     """
     tau = _check_temperature(temperature)
-    mu, sd = np.broadcast_arrays(np.asarray(belief_mean, float), np.asarray(belief_sd, float))
+    mu, sd = _check_belief(belief_mean, belief_sd)
     out = []
     for m, s in zip(mu.ravel(), sd.ravel(), strict=True):
         if tau == 0.0:
@@ -239,9 +274,15 @@ def off_switch_delta_theorem2(
     Returns
     -------
     float or ndarray
+
+    Raises
+    ------
+    ValueError
+        If ``belief_mean`` is not finite, ``belief_sd`` is negative or not finite, or
+        ``temperature`` is negative or not finite.
     """
     tau = _check_temperature(temperature)
-    mu, sd = np.broadcast_arrays(np.asarray(belief_mean, float), np.asarray(belief_sd, float))
+    mu, sd = _check_belief(belief_mean, belief_sd)
     out = []
     for m, s in zip(mu.ravel(), sd.ravel(), strict=True):
         if tau == 0.0:
@@ -281,10 +322,15 @@ def off_switch_delta_mc(
     Returns
     -------
     float
+
+    Raises
+    ------
+    ValueError
+        If ``belief_mean`` is not finite, ``belief_sd`` is negative or not finite, or
+        ``temperature`` is negative or not finite.
     """
-    if not belief_sd >= 0:
-        raise ValueError(f"belief_sd must be >= 0, got {belief_sd}")
-    u = np.random.default_rng(rng).normal(float(belief_mean), float(belief_sd), int(n_samples))
+    mu, sd = _check_belief(belief_mean, belief_sd)
+    u = np.random.default_rng(rng).normal(float(mu), float(sd), int(n_samples))
     return off_switch_delta_samples(u, temperature=temperature)
 
 
@@ -306,6 +352,11 @@ def off_switch_delta_samples(u_samples: ArrayLike, *, temperature: float = 0.0) 
     -------
     float
 
+    Raises
+    ------
+    ValueError
+        If ``u_samples`` is empty or not finite, or ``temperature`` is negative or not finite.
+
     Examples
     --------
     >>> from pymc_birl.cirl import off_switch_delta_samples
@@ -313,11 +364,7 @@ def off_switch_delta_samples(u_samples: ArrayLike, *, temperature: float = 0.0) 
     0.5
     """
     tau = _check_temperature(temperature)
-    u = np.asarray(u_samples, dtype=float).ravel()
-    if u.size == 0:
-        raise ValueError("u_samples must be non-empty")
-    if not np.all(np.isfinite(u)):
-        raise ValueError("u_samples must be finite")
+    u = _check_samples(u_samples)
     return float(np.mean(human_policy(u, temperature=tau) * u) - max(float(u.mean()), 0.0))
 
 
@@ -367,6 +414,12 @@ def off_switch_values(
     -------
     OffSwitchValues
 
+    Raises
+    ------
+    ValueError
+        If ``belief_mean`` is not finite, ``belief_sd`` is negative or not finite, or
+        ``temperature`` is negative or not finite.
+
     Examples
     --------
     >>> from pymc_birl.cirl import off_switch_values
@@ -391,7 +444,12 @@ def off_switch_values_samples(u_samples: ArrayLike, *, temperature: float = 0.0)
     Returns
     -------
     OffSwitchValues
+
+    Raises
+    ------
+    ValueError
+        If ``u_samples`` is empty or not finite, or ``temperature`` is negative or not finite.
     """
-    u = np.asarray(u_samples, dtype=float).ravel()
-    wait = float(np.mean(human_policy(u, temperature=temperature) * u)) if u.size else 0.0
+    u = _check_samples(u_samples)
+    wait = float(np.mean(human_policy(u, temperature=temperature) * u))
     return OffSwitchValues(float(u.mean()), wait, 0.0)

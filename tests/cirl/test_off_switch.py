@@ -121,3 +121,34 @@ def test_errors():
         off_switch_delta(0.0, -1.0)
     with pytest.raises(ValueError, match="non-empty"):
         off_switch_delta_samples([])
+
+
+@pytest.mark.parametrize(
+    "fun", [off_switch_delta, correction_probability, off_switch_delta_theorem2]
+)
+@pytest.mark.parametrize("temperature", [0.0, 0.5])
+def test_gaussian_belief_checks_are_the_same_everywhere(fun, temperature):
+    # issue 22, item 4: correction_probability and theorem 2 returned numbers for sd < 0
+    for sd in (-1.0, np.nan, np.inf, [1.0, -0.5]):
+        with pytest.raises(ValueError, match="belief_sd must be finite and >= 0"):
+            fun(0.3, sd, temperature=temperature)
+    for mean in (np.nan, np.inf, [0.0, np.nan]):
+        with pytest.raises(ValueError, match="belief_mean must be finite"):
+            fun(mean, 1.0, temperature=temperature)
+
+
+def test_monte_carlo_checks_the_belief():
+    with pytest.raises(ValueError, match="belief_sd must be finite and >= 0"):
+        off_switch_delta_mc(0.0, -1.0)
+    with pytest.raises(ValueError, match="belief_mean must be finite"):
+        off_switch_delta_mc(np.nan, 1.0)
+
+
+@pytest.mark.parametrize("fun", [off_switch_values_samples, off_switch_delta_samples])
+def test_sample_beliefs_must_be_non_empty_and_finite(fun):
+    # issue 22, item 4: off_switch_values_samples([]) and NaN samples returned NaN
+    with pytest.raises(ValueError, match="u_samples must be non-empty"):
+        fun([])
+    for bad in ([1.0, np.nan], [np.inf, 0.0], [[0.0], [-np.inf]]):
+        with pytest.raises(ValueError, match="u_samples must be finite"):
+            fun(bad)
