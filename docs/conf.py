@@ -219,7 +219,16 @@ def _resolve_alias(app, env, node, contnode):
     return None
 
 
+def _quiet_unexecuted_notebooks(app, config) -> None:
+    """With ``-D nb_execution_mode=off`` (the quick build) no notebook has run, so none carries
+    the kernel's ``language_info`` and myst-nb warns once per code cell that it has no lexer.
+    Only then are those warnings silenced; an executed build keeps them."""
+    if config.nb_execution_mode == "off":
+        config.suppress_warnings = [*config.suppress_warnings, "myst-nb.lexer"]
+
+
 def setup(app):
+    app.connect("config-inited", _quiet_unexecuted_notebooks)
     # before numpydoc (priority 500), which parses the sections
     app.connect("autodoc-process-docstring", _process_docstring, priority=100)
     app.connect("missing-reference", _resolve_alias)
