@@ -19,7 +19,7 @@ def _model(side, bellman, reward="state", *, deterministics=(), n_traj=10, horiz
         mdp, true, beta=5.0, n_trajectories=n_traj, horizon=horizon, rng=seed
     )
     model = build_birl_model(
-        mdp, demos, beta=5.0, bellman=bellman, reward=reward, deterministics=deterministics
+        mdp, demos, beta=5.0, bellman=bellman, reward_kind=reward, deterministics=deterministics
     )
     return mdp, model
 
@@ -84,15 +84,15 @@ def test_nutpie_chains_as_threads_are_isolated():
 
 
 def test_nutpie_draws_repeat_with_the_same_seed():
-    """Two runs with one seed in one process give the same draws: backends.sample starts
+    """Two runs with one seed in one process give the same draws: sampling.sample starts
     from fresh solver state (nutpie's new threads could otherwise reuse an earlier
     thread's id, and its warm starts, which change solutions in their last bits)."""
     pytest.importorskip("nutpie")
-    from pymc_birl import backends
+    from pymc_birl.inference import sampling
 
     _mdp, model = _model(10, "soft")
     runs = [
-        backends.sample(
+        sampling.sample(
             model, nuts_sampler="nutpie", draws=100, tune=150, chains=2, random_seed=3,
             progressbar=False,
         ).posterior["reward"].values

@@ -20,7 +20,7 @@ def _value_model(sparse, reward="state", bellman="soft", side=3):
     true[-1] = 1.0
     demos = simulate_demonstrations(mdp, true, beta=2.0, n_trajectories=6, horizon=5, rng=0)
     model = build_birl_model(
-        mdp, demos, beta=2.0, bellman=bellman, reward=reward, parametrization="value"
+        mdp, demos, beta=2.0, bellman=bellman, reward_kind=reward, parametrization="value"
     )
     return mdp, model
 
