@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import errno
 import inspect
 import json
 import logging
+import os
+import shutil
+import signal
+import threading
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import arviz as az
@@ -34,6 +43,8 @@ _MODEL_OPTIONS = tuple(
     if p.kind is inspect.Parameter.KEYWORD_ONLY
 )
 _CONFIG_GROUP = "birl_config"
+# The first bytes of every HDF5 file, and so of every netcdf-4 file that BIRL.save writes.
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 class BIRL:
@@ -110,14 +121,49 @@ class BIRL:
         -------
         arviz.InferenceData
             Also stored as :attr:`idata`.
+
+        Raises
+        ------
+        KeyboardInterrupt
+            When the fit is interrupted (Ctrl-C, or a ``callback`` that raises it). PyMC
+            then returns the draws made so far; the estimator discards them and keeps its
+            previous :attr:`idata` and :attr:`fit_method`. The partial InferenceData, when
+            PyMC returned one, is the exception's ``partial_idata`` attribute.
         """
         opts = dict(sampler_options)
         if method == "policywalk" and "step" not in opts:
             # PolicyWalk's grid box in units of the prior: three prior standard deviations
             opts.setdefault("r_max", 3.0 * float(self.model_options.get("prior_scale", 1.0)))
-        idata = fit(
-            self.model, method=method, random_seed=random_seed, progressbar=progressbar, **opts
-        )
+        # PyMC (pm.sample, pm.fit, pm.find_MAP) swallows a KeyboardInterrupt and returns what
+        # it has, so an interrupted fit would silently replace a good posterior by a short,
+        # unconverged one; the interrupt is noted here and raised again after PyMC returns.
+        with _noting_interrupts() as interrupted:
+            callback = opts.get("callback")
+            if callback is not None:
+                opts["callback"] = _noting_callback(callback, interrupted)
+            try:
+                idata = fit(
+                    self.model,
+                    method=method,
+                    random_seed=random_seed,
+                    progressbar=progressbar,
+                    **opts,
+                )
+            except Exception as err:
+                # interrupted while tuning, PyMC fails with "Not enough samples to build a
+                # trace" instead: the cause is still the interrupt
+                if interrupted:
+                    raise KeyboardInterrupt(
+                        "BIRL.fit was interrupted; the estimator keeps its previous fit"
+                    ) from err
+                raise
+        if interrupted:
+            stop = KeyboardInterrupt(
+                "BIRL.fit was interrupted: its partial draws are not kept (see the "
+                "exception's partial_idata) and the estimator keeps its previous fit"
+            )
+            stop.partial_idata = idata  # type: ignore[attr-defined]
+            raise stop
         if "observed_data" not in idata.groups():
             idata.add_groups(
                 observed_data=xr.Dataset(
@@ -178,42 +224,222 @@ class BIRL:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:
-        """Write the InferenceData with the MDP, demonstrations and options to netcdf."""
+        """Write the InferenceData with the MDP, demonstrations and options to netcdf.
+
+        The file is written beside ``path`` under a temporary name and then renamed over
+        it, so a save that fails or is interrupted leaves an existing file as it was.
+
+        Parameters
+        ----------
+        path : str or Path
+            The netcdf file to write (its folder must exist); an existing file is replaced.
+
+        Returns
+        -------
+        Path
+            ``path``.
+
+        Raises
+        ------
+        RuntimeError
+            If the estimator has not been fitted.
+        TypeError
+            If a model option cannot be stored as JSON (a callable or a PyMC distribution);
+            numbers, strings, numpy scalars and sequences of them can.
+        OSError
+            If the file cannot be written; the message names ``path``.
+        """
         idata = self._require_fit()
-        try:
-            options_json = json.dumps(self.model_options)
-        except TypeError as err:
-            raise TypeError(
-                "BIRL.save stores the model options as JSON; an option that is a callable or "
-                f"a PyMC distribution cannot be saved ({err})"
-            ) from None
+        path = Path(path)
+        options_json = _options_json(self.model_options)
         out = idata.copy()
         if _CONFIG_GROUP in out.groups():
             del out[_CONFIG_GROUP]
         out.add_groups({_CONFIG_GROUP: _config_dataset(self, options_json)})
-        path = Path(path)
-        out.to_netcdf(str(path))
+        folder = path.parent
+        if not folder.exists():
+            raise FileNotFoundError(
+                errno.ENOENT, f"could not write {path}: the folder {folder} does not exist"
+            )
+        if not folder.is_dir():
+            raise NotADirectoryError(
+                errno.ENOTDIR, f"could not write {path}: {folder} is not a folder"
+            )
+        # beside the target, so that os.replace is a rename within one file system
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+        try:
+            out.to_netcdf(str(tmp))
+            with open(tmp, "rb+") as f:  # on disk before the rename, so a crash cannot
+                os.fsync(f.fileno())  # leave a renamed but empty file
+            if path.is_file():
+                with suppress(OSError):
+                    shutil.copymode(path, tmp)
+            os.replace(tmp, path)
+        except BaseException as err:
+            with suppress(OSError):
+                tmp.unlink(missing_ok=True)
+            if isinstance(err, OSError):
+                # h5py's message names the temporary file, not the one the user asked for
+                reason = os.strerror(err.errno) if err.errno else str(err)
+                message = f"could not write {path}: {reason}"
+                raise (OSError(err.errno, message) if err.errno else OSError(message)) from err
+            raise
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> BIRL:
-        """Restore a fitted :class:`BIRL` from a file written by :meth:`save`."""
-        idata = az.from_netcdf(str(path))
+        """Restore a fitted :class:`BIRL` from a file written by :meth:`save`.
+
+        The whole file is read into memory and closed, so the estimator can be saved over
+        the file it came from.
+
+        Parameters
+        ----------
+        path : str or Path
+            A netcdf file written by :meth:`save`.
+
+        Returns
+        -------
+        BIRL
+            With :attr:`idata` and :attr:`fit_method` of the saved fit.
+
+        Raises
+        ------
+        FileNotFoundError, IsADirectoryError, PermissionError
+            If ``path`` cannot be opened (the message names it).
+        ValueError
+            If ``path`` is not a netcdf file, is truncated or corrupt, was not written by
+            :meth:`save`, or its stored MDP, demonstrations or options are damaged; the
+            message names ``path`` and what is wrong.
+        """
+        path = Path(path)
+        idata = _read_netcdf(path)
         if _CONFIG_GROUP not in idata.groups():
             raise ValueError(f"{path} was not written by BIRL.save (no {_CONFIG_GROUP} group)")
         cfg = idata[_CONFIG_GROUP]
-        mdp = _mdp_from_dataset(cfg)
-        demos = Demonstrations(
-            cfg["demo_states"].values, cfg["demo_actions"].values, cfg["demo_trajectory"].values
-        )
-        options = json.loads(cfg.attrs["model_options"])
+        try:
+            mdp = _mdp_from_dataset(cfg)
+            demos = Demonstrations(
+                cfg["demo_states"].values,
+                cfg["demo_actions"].values,
+                cfg["demo_trajectory"].values,
+            )
+            options = json.loads(cfg.attrs["model_options"])
+        except KeyError as err:
+            missing = err.args[0] if err.args else err
+            raise ValueError(
+                f"{path} is damaged: its {_CONFIG_GROUP} group lacks {missing!r}"
+            ) from err
+        except (ValueError, TypeError) as err:  # json.JSONDecodeError is a ValueError
+            raise ValueError(f"{path} is damaged: its {_CONFIG_GROUP} group {err}") from err
+        if not isinstance(options, dict):
+            raise ValueError(f"{path} is damaged: its model options are not a JSON object")
         if "deterministics" in options:
             options["deterministics"] = tuple(options["deterministics"])
-        birl = cls(mdp, demos, **options)
+        try:
+            birl = cls(mdp, demos, **options)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"cannot rebuild the model saved in {path}: {err}") from err
         del idata[_CONFIG_GROUP]
         birl.idata = idata
         birl.fit_method = idata.posterior.attrs.get(FIT_METHOD_ATTR)
         return birl
+
+
+@contextmanager
+def _noting_interrupts() -> Iterator[_Interrupted]:
+    """Note a Ctrl-C (SIGINT) in the block, then behave as the previous handler does."""
+    flag = _Interrupted()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag  # signal handlers can only be set from the main thread
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if previous is signal.SIG_IGN:
+            return
+        flag.set()
+        if callable(previous):
+            previous(signum, frame)
+        else:  # SIG_DFL, or a handler not set from Python
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class _Interrupted:
+    """Whether a fit was interrupted; true once :meth:`set`."""
+
+    def __init__(self) -> None:
+        self._hit = False
+
+    def set(self) -> None:
+        self._hit = True
+
+    def __bool__(self) -> bool:
+        return self._hit
+
+
+def _noting_callback(callback: Callable[..., Any], flag: _Interrupted) -> Callable[..., Any]:
+    """``callback``, noting in ``flag`` when it stops the sampler with KeyboardInterrupt."""
+
+    def noted(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return callback(*args, **kwargs)
+        except KeyboardInterrupt:
+            flag.set()
+            raise
+
+    return noted
+
+
+def _options_json(options: dict[str, Any]) -> str:
+    """The model options as JSON; numpy scalars (``np.float32(5)``) become numbers."""
+
+    def plain(value: Any) -> Any:
+        # numpy scalars and 0-d arrays are what BIRL accepts as numbers; json refuses them
+        if isinstance(value, np.generic) or (isinstance(value, np.ndarray) and value.ndim == 0):
+            return value.item()
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+        raise TypeError(type(value).__name__)
+
+    for name, value in options.items():
+        try:
+            json.dumps(value, default=plain)
+        except (TypeError, ValueError) as err:
+            raise TypeError(
+                f"BIRL.save stores the model options as JSON; the model option {name!r} "
+                f"({err}) cannot be saved: a callable or a PyMC distribution is code, not "
+                "data. Save the InferenceData alone with idata.to_netcdf"
+            ) from None
+    return json.dumps(options, default=plain)
+
+
+def _read_netcdf(path: Path) -> az.InferenceData:
+    """Every group of the netcdf file at ``path``, in memory, the file closed."""
+    if not path.exists():
+        raise FileNotFoundError(errno.ENOENT, f"cannot read {path}: no such file")
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, f"cannot read {path}: it is a folder")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(_HDF5_SIGNATURE))
+    except OSError as err:
+        raise type(err)(err.errno, f"cannot read {path}: {err.strerror}") from err
+    if head != _HDF5_SIGNATURE:
+        raise ValueError(f"cannot read {path}: not a netcdf file written by BIRL.save")
+    try:
+        # eager: ArviZ's default ("lazy") keeps the file open, and h5py then refuses to
+        # write over it
+        with az.rc_context({"data.load": "eager"}):
+            return az.from_netcdf(str(path))
+    except Exception as err:
+        raise ValueError(f"cannot read {path}: the file is truncated or corrupt ({err})") from err
 
 
 def _config_dataset(birl: BIRL, options_json: str) -> xr.Dataset:

@@ -201,3 +201,168 @@ def test_a_given_step_is_used_as_is(problem, sample_spy):
             birl.fit(method=method, step=mine, compile_kwargs={"mode": "FAST_RUN"})
         assert sample_spy[-1]["step"] is mine
         assert sample_spy[-1]["compile_kwargs"] == {"mode": "FAST_RUN"}
+
+
+# ---------------------------------------------------------------- saving and loading (issue 22)
+@pytest.fixture
+def fitted(problem):
+    birl = BIRL(*problem, beta=4.0)
+    birl.fit(method="map", progressbar=False)
+    return birl
+
+
+def test_load_add_results_and_save_to_the_same_path(fitted, tmp_path):
+    # BIRL.load kept the file open, so saving over it failed with a raw h5py error
+    path = fitted.save(tmp_path / "fit.nc")
+    again = BIRL.load(path)
+    again.sample_posterior_predictive(random_seed=0)
+    assert again.save(path) == path
+    third = BIRL.load(path)
+    assert "posterior_predictive" in third.idata.groups()
+    np.testing.assert_allclose(third.idata.posterior["reward"], fitted.idata.posterior["reward"])
+
+
+def test_numpy_scalar_options_are_saved(problem, tmp_path):
+    # accepted by BIRL, but save refused them with a message about callables
+    birl = BIRL(
+        *problem, beta=np.float32(5.0), prior_scale=np.float64(0.5), reference_state=np.int64(2)
+    )
+    birl.fit(method="map", progressbar=False)
+    again = BIRL.load(birl.save(tmp_path / "fit.nc"))
+    assert again.model_options == {"beta": 5.0, "prior_scale": 0.5, "reference_state": 2}
+    assert type(again.model_options["reference_state"]) is int
+
+
+def test_unsaveable_options_are_named(problem, tmp_path):
+    import pymc as pm
+
+    birl = BIRL(*problem, beta=lambda name: pm.Gamma(name, 2.0, 1.0))
+    birl.idata = az.from_dict(posterior={"reward": np.zeros((1, 1, 8))})
+    with pytest.raises(TypeError, match="model option 'beta'.*cannot be saved"):
+        birl.save(tmp_path / "fit.nc")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_load_names_the_path_and_the_problem(fitted, tmp_path):
+    missing = tmp_path / "missing.nc"
+    with pytest.raises(FileNotFoundError, match=f"{missing}.*no such file"):
+        BIRL.load(missing)
+    junk = tmp_path / "junk.nc"
+    junk.write_bytes(np.random.default_rng(0).bytes(5000))
+    with pytest.raises(ValueError, match=f"cannot read {junk}: not a netcdf file"):
+        BIRL.load(junk)
+    good = fitted.save(tmp_path / "fit.nc").read_bytes()
+    for keep in (0.2, 0.5, 0.9):
+        cut = tmp_path / f"cut{keep}.nc"
+        cut.write_bytes(good[: int(keep * len(good))])
+        with pytest.raises(ValueError, match=f"cannot read {cut}: .*truncated or corrupt"):
+            BIRL.load(cut)
+    other = tmp_path / "plain.nc"
+    az.from_dict(posterior={"x": np.zeros((1, 3))}).to_netcdf(str(other))
+    with pytest.raises(ValueError, match=f"{other} was not written by BIRL.save"):
+        BIRL.load(other)
+    folder = tmp_path / "folder.nc"
+    folder.mkdir()
+    with pytest.raises(IsADirectoryError, match=f"{folder}"):
+        BIRL.load(folder)
+
+
+def test_load_reports_a_damaged_configuration(fitted, tmp_path, monkeypatch):
+    import pymc_birl.estimator as est
+
+    real = est._config_dataset
+
+    def garbled(birl, options_json):
+        cfg = real(birl, options_json)
+        cfg.attrs["model_options"] = "{not json"
+        return cfg.drop_vars("demo_actions")
+
+    monkeypatch.setattr(est, "_config_dataset", garbled)
+    path = fitted.save(tmp_path / "fit.nc")
+    with pytest.raises(ValueError, match=f"{path}.*birl_config.*demo_actions"):
+        BIRL.load(path)
+
+
+def test_a_failed_save_keeps_the_existing_file(fitted, tmp_path, monkeypatch):
+    path = fitted.save(tmp_path / "fit.nc")
+    before = path.read_bytes()
+
+    def fail_midway(self, filename, **kwargs):
+        with open(filename, "wb") as f:
+            f.write(b"half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(az.InferenceData, "to_netcdf", fail_midway)
+    with pytest.raises(OSError, match=f"could not write {path}.*disk full"):
+        fitted.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.nc"]  # no temporary left
+    monkeypatch.undo()
+    BIRL.load(path)
+
+
+def test_save_into_a_missing_folder_names_the_path(fitted, tmp_path):
+    target = tmp_path / "nowhere" / "fit.nc"
+    with pytest.raises(FileNotFoundError, match=f"could not write {target}"):
+        fitted.save(target)
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(NotADirectoryError, match=f"could not write {blocker / 'fit.nc'}"):
+        fitted.save(blocker / "fit.nc")
+
+
+def _interrupting_sample(**kwargs):
+    """pm.sample as PyMC runs it on Ctrl-C: the interrupt is swallowed, a partial trace
+    comes back."""
+    import signal
+
+    try:
+        signal.raise_signal(signal.SIGINT)
+    except KeyboardInterrupt:
+        pass
+    return az.from_dict(posterior={"reward": np.zeros((1, 3, 8))})
+
+
+def test_an_interrupted_fit_keeps_the_previous_fit(fitted, monkeypatch):
+    import pymc as pm
+
+    before = fitted.idata
+    monkeypatch.setattr(pm, "sample", _interrupting_sample)
+    with pytest.raises(KeyboardInterrupt):
+        fitted.fit(method="nuts", progressbar=False)
+    assert fitted.idata is before and fitted.fit_method == "map"
+
+    def interrupt_in_callback(**kwargs):  # PyMC's documented way of stopping from a callback
+        try:
+            kwargs["callback"](trace=None, draw=None)
+        except KeyboardInterrupt:
+            pass
+        return az.from_dict(posterior={"reward": np.zeros((1, 3, 8))})
+
+    def stop(trace, draw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pm, "sample", interrupt_in_callback)
+    with pytest.raises(KeyboardInterrupt):
+        fitted.fit(method="nuts", progressbar=False, callback=stop)
+    assert fitted.idata is before and fitted.fit_method == "map"
+
+    def interrupt_while_tuning(**kwargs):  # PyMC: "Not enough samples to build a trace"
+        _interrupting_sample()
+        raise ValueError("Not enough samples to build a trace.")
+
+    monkeypatch.setattr(pm, "sample", interrupt_while_tuning)
+    with pytest.raises(KeyboardInterrupt):
+        fitted.fit(method="nuts", progressbar=False)
+    assert fitted.idata is before and fitted.fit_method == "map"
+
+    def interrupt_while_compiling(**kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pm, "sample", interrupt_while_compiling)
+    with pytest.raises(KeyboardInterrupt):
+        fitted.fit(method="nuts", progressbar=False)
+    assert fitted.idata is before and fitted.fit_method == "map"
+    import signal
+
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
