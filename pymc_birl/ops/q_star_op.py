@@ -31,7 +31,7 @@ from pytensor.graph.op import Op
 from pytensor.tensor import TensorLike
 from pytensor.tensor.variable import TensorVariable
 
-from pymc_birl.mdp.linalg import PolicyFactor, policy_matrix_of_actions
+from pymc_birl.mdp.linalg import LowRankUpdatedFactor, PolicyFactor, policy_matrix_of_actions
 from pymc_birl.mdp.planning import soft_values
 from pymc_birl.mdp.tabular import TabularMDP
 from pymc_birl.ops import warm_start
@@ -55,9 +55,10 @@ class _ThreadCache(threading.local):
         self.warm: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self.last: tuple[QStar, BellmanSolution, bool] | None = None
         self.calls: dict[QStar, int] = {}
-        # LU factors of the last policies, for the gradient: it factorises the policy it is
-        # given, and an identical matrix gives an identical factor, so a hit only saves time
-        self.factors: deque[tuple[Any, float, bytes, PolicyFactor]] = deque(maxlen=4)
+        # the factors of the last forward solves' policies, for the gradient: it starts
+        # from the policy it is given and factorises it afresh when none is found here, so
+        # a hit saves a factorisation and changes the gradient in rounding only
+        self.factors: deque[tuple[Any, float, bytes, Any]] = deque(maxlen=4)
 
 
 _CACHE = _ThreadCache()
@@ -199,17 +200,19 @@ class QStar(Op):
 
 
 def _remember_factor(sol: BellmanSolution, discount: float) -> None:
-    """Keep the forward's LU factor if it is exactly the final policy's (not a low-rank
-    update of another's): the gradient would compute the same factor from the policy."""
-    factor = sol._factor
-    actions = np.argmax(sol.policy, axis=1)
-    if isinstance(factor, PolicyFactor) and np.array_equal(sol.base_actions, actions):
-        _CACHE.factors.append((sol.t_cont, discount, actions.tobytes(), factor))
+    """Keep the forward's factor of its final policy for the gradient of that policy."""
+    if sol._factor is not None:
+        actions = np.argmax(sol.policy, axis=1)
+        _CACHE.factors.append((sol.t_cont, discount, actions.tobytes(), sol._factor))
 
 
-def _hard_factor(t_cont: Any, discount: float, actions: np.ndarray, n_a: int) -> PolicyFactor:
-    """The LU factor of ``I - gamma P_pi`` for a deterministic policy, as the forward
-    solver builds it (reused when the forward solve of this thread just built it)."""
+def _hard_factor(
+    t_cont: Any, discount: float, actions: np.ndarray, n_a: int
+) -> PolicyFactor | LowRankUpdatedFactor:
+    """A factor of ``I - gamma P_pi`` for a deterministic policy: the one the forward solve
+    of this thread just used for it if there is one (a sparse forward may have used a
+    low-rank update of an earlier policy's factor, which differs from a fresh one in
+    rounding only), else a fresh one."""
     key = actions.tobytes()
     for t, d, k, factor in reversed(_CACHE.factors):
         if t is t_cont and d == discount and k == key:
