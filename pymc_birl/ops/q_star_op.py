@@ -108,6 +108,40 @@ def clear_cache() -> None:
     _CWarmStart().clear()
 
 
+# The C backend's former warm-start functions, kept for old callers: they see the C
+# backend only; pymc_birl.ops.warm_start covers every backend.
+def warm_start_state() -> dict:
+    """This thread's C warm starts (use :func:`pymc_birl.ops.warm_start.save_warm_start`).
+
+    Returns
+    -------
+    dict
+    """
+    return _CWarmStart().save()
+
+
+def set_warm_start_state(state: dict) -> None:
+    """Restore C warm starts saved by :func:`warm_start_state` (use
+    :func:`pymc_birl.ops.warm_start.restore_warm_start`).
+
+    Parameters
+    ----------
+    state : dict
+    """
+    _CWarmStart().restore(state)
+
+
+def last_solution() -> BellmanSolution | None:
+    """This thread's last C forward solution (use
+    :func:`pymc_birl.ops.warm_start.last_solver_stats`).
+
+    Returns
+    -------
+    BellmanSolution or None
+    """
+    return None if _CACHE.last is None else _CACHE.last[1]
+
+
 class QStar(Op):
     """Optimal Q-values of a tabular MDP and their policy, as a pytensor Op.
 

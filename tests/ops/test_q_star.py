@@ -156,7 +156,7 @@ def test_different_mdps_are_not_merged():
     assert hash(QStar(a)) == hash(QStar(envs.chain(4, slip=0.1)))
 
 
-def test_gradient_without_cache_rebuilds_policy(rng):
+def test_gradient_after_the_cache_was_cleared(rng):
     # a gradient evaluated in a fresh thread-cache still matches finite differences
     mdp = _mdp(True)
     r = pt.matrix("r")

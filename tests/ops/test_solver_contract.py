@@ -388,3 +388,21 @@ def test_invalid_runtime_values_follow_one_rule(mode):
         q_star(r, mdp, discount=1.0)
     with pytest.raises(ValueError, match="beta"):
         q_star(r, mdp, bellman="soft", beta=0.0)
+
+
+def test_the_c_backends_former_warm_start_functions_still_work():
+    from pymc_birl.ops import q_star_op
+
+    mdp = envs.chain(4)
+    r = pt.vector("r")
+    f = pytensor.function([r], q_star(r, mdp))
+    q_star_op.clear_cache()
+    assert q_star_op.last_solution() is None
+    f(np.arange(4.0))
+    sol = q_star_op.last_solution()
+    np.testing.assert_allclose(sol.q, P.policy_iteration(mdp, np.arange(4.0)), atol=1e-10)
+    saved = q_star_op.warm_start_state()
+    q_star_op.clear_cache()
+    q_star_op.set_warm_start_state(saved)
+    f(np.arange(4.0))
+    assert W.last_solver_stats().warm and W.last_solver_stats().iterations == 1
