@@ -69,10 +69,7 @@ class PolicyWalk(ArrayStepShared):
     probability of the step), ``accepted``, ``pi_iterations`` (policy-evaluation rounds of
     the proposal's solve; 1 means the current policy stayed optimal; 0 when the proposal
     left the box and nothing was solved), ``policy_changed`` (the proposal's optimal policy
-    differs from the current state's). With a state-action reward the numba solver first
-    takes one greedy step with the current values and the proposal's reward (with a state
-    reward that step never changes an action), which can save or cost an evaluation: there
-    ``pi_iterations`` counts evaluations, and 1 no longer always means an unchanged policy.
+    differs from the current state's).
 
     The warm start and the statistics go through :mod:`pymc_birl.ops.warm_start`, so they
     work the same whichever backend ``compile_kwargs`` selects (C by default, numba with

@@ -136,7 +136,10 @@ class SolverConfig:
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
-            if not value > 0:
+            if name == "numba_patch_depth":  # 0: patch the changed rows only
+                if not value >= 0:
+                    raise ValueError(f"SolverConfig.{name} must be >= 0, got {value!r}")
+            elif not value > 0:
                 raise ValueError(f"SolverConfig.{name} must be positive, got {value!r}")
 
 

@@ -152,8 +152,11 @@ def save_warm_start() -> WarmStartToken:
 def restore_warm_start(token: WarmStartToken | None) -> None:
     """Make the warm starts saved in ``token`` this thread's, on every loaded backend.
 
-    The next solve of each Op starts from the solution it had when the token was saved; an
-    Op without a solution then starts cold. ``None`` forgets this thread's warm starts.
+    The next solve of each Op starts from the solution it had when the token was saved,
+    exactly: a hard solve first evaluates the saved policy (on numba too, which otherwise
+    starts with a greedy step on the saved values), so one policy evaluation means that the
+    saved policy is still optimal. An Op without a saved solution starts cold. ``None``
+    forgets this thread's warm starts.
 
     Parameters
     ----------

@@ -167,7 +167,7 @@ def test_bad_arguments():
 
 
 # ---------------------------------------------------------------------- warm starts
-def _walk(compile_kwargs, n_steps, monkeypatch, seed=0):
+def _walk(compile_kwargs, n_steps, monkeypatch, seed=0, reward_kind="state"):
     """Run PolicyWalk's steps by hand on a random 5-state MDP. Per step: the reward before
     it, the policy of the solve that gave that state, the proposal's reward (None if it
     left the box), the warm-start token restored before the proposal's solve, the solver
@@ -181,7 +181,9 @@ def _walk(compile_kwargs, n_steps, monkeypatch, seed=0):
     mdp = envs.random_mdp(5, 3, 3, rng=11, sparse=False, discount=0.9)
     rng = np.random.default_rng(seed)
     demos = Demonstrations(rng.integers(0, 5, size=20), rng.integers(0, 3, size=20))
-    model = build_birl_model(mdp, demos, prior="uniform", prior_scale=2.0, beta=2.0)
+    model = build_birl_model(
+        mdp, demos, prior="uniform", prior_scale=2.0, beta=2.0, reward_kind=reward_kind
+    )
     with model:
         step = PolicyWalk(
             [model["reward"]],
@@ -214,7 +216,7 @@ def _walk(compile_kwargs, n_steps, monkeypatch, seed=0):
     current_policy = solve.policy
     steps = []
     for _ in range(n_steps):
-        before = step.grid_values(step.index)
+        before = step.grid_values(step.index).reshape(step._shape)
         n_solved = len(solved)
         q, (stats,) = step.astep(q)
         proposals = solved[n_solved:]
@@ -224,7 +226,8 @@ def _walk(compile_kwargs, n_steps, monkeypatch, seed=0):
             continue
         index, n_restored, solve = proposals[0]
         token = restored[n_restored - 1]
-        steps.append((before, current_policy, step.grid_values(index), token, solve, stats))
+        proposal = step.grid_values(index).reshape(step._shape)
+        steps.append((before, current_policy, proposal, token, solve, stats))
         if stats["accepted"]:
             current_policy = solve.policy
     return mdp, steps
@@ -241,13 +244,18 @@ def _is_optimal(mdp, policy, reward, tol=1e-9):
     return bool(np.all(q[np.arange(mdp.n_states), np.argmax(policy, axis=1)] >= q.max(1) - tol))
 
 
+# a state-action reward also moves the greedy action of the proposal's reward itself (the
+# numba solver's predictive greedy step, skipped after a restore, would then show)
+@pytest.mark.parametrize("reward_kind", ["state", "state_action"])
 @pytest.mark.parametrize("compile_kwargs", _backend_params())
-def test_each_proposal_starts_from_the_current_states_policy(compile_kwargs, monkeypatch):
+def test_each_proposal_starts_from_the_current_states_policy(
+    compile_kwargs, reward_kind, monkeypatch
+):
     """After a rejection as after an acceptance, the proposal's solve starts from the
     current state's policy (the token restored before it holds the policy of the solve that
     gave the current state, which is optimal for its reward), and when that policy is still
     optimal for the proposal, one evaluation confirms it."""
-    mdp, steps = _walk(compile_kwargs, 150, monkeypatch)
+    mdp, steps = _walk(compile_kwargs, 150, monkeypatch, reward_kind=reward_kind)
     after_rejection = unchanged = 0
     for k, (before, current, proposal, token, solve, step_stats) in enumerate(steps):
         assert _is_optimal(mdp, current, before)
@@ -265,13 +273,14 @@ def test_each_proposal_starts_from_the_current_states_policy(compile_kwargs, mon
     assert after_rejection >= 10 and unchanged >= 10  # both situations were exercised
 
 
+@pytest.mark.parametrize("reward_kind", ["state", "state_action"])
 @pytest.mark.parametrize("compile_kwargs", _backend_params())
-def test_step_statistics_are_those_of_the_step_just_taken(compile_kwargs, monkeypatch):
+def test_step_statistics_are_those_of_the_step_just_taken(compile_kwargs, reward_kind, monkeypatch):
     """The proposal's greedy policy is its optimal one (by an independent policy
     iteration), ``policy_changed`` is true iff that differs from the current state's
     policy, a changed policy took more than one evaluation, and ``pi_iterations`` is the
     proposal's solve's."""
-    mdp, steps = _walk(compile_kwargs, 150, monkeypatch, seed=1)
+    mdp, steps = _walk(compile_kwargs, 150, monkeypatch, seed=1, reward_kind=reward_kind)
     changed_seen = 0
     for _before, current, proposal, _token, solve, step_stats in steps:
         if proposal is None:

@@ -116,7 +116,11 @@ M_C_ILU_DROP = 38
 M_C_ILU_RETRY = 39
 M_C_GMRES_RESTART = 40
 M_C_GMRES_CYCLES = 41
-N_META = 42
+# 1: the next forward starts exactly from the stored policy (set when the warm-start
+# protocol restores it): no predictive greedy step and no loose first evaluation, so its
+# policy-iteration rounds are those of plain policy iteration, as in the C solver
+M_EXACT_WARM = 42
+N_META = 43
 
 FACTOR_DENSE = 1.0
 FACTOR_SPARSE = 2.0

@@ -322,7 +322,10 @@ class _NumbaWarmStart:
     A saved warm start is a copy of the parts of this thread's states that the next solve
     starts from (last actions, values, Q, policy and ``T V``); the factors stay: each
     records the policy it was built for, and the solver renews or patches it when that is
-    not the policy being evaluated.
+    not the policy being evaluated. The first hard solve after a restore starts from exactly
+    the restored policy (no predictive greedy step with the old values, no loose first
+    evaluation), so its policy-iteration rounds are those of the C solver: one when that
+    policy is still optimal.
     """
 
     def save(self) -> dict[int, tuple]:
@@ -348,6 +351,7 @@ class _NumbaWarmStart:
             if op_id not in saved:
                 floats[K.F_META][K.M_HAS_WARM] = 0.0
                 floats[K.F_META][K.M_TV_VALID] = 0.0
+                floats[K.F_META][K.M_EXACT_WARM] = 0.0
         for op_id, part in saved.items():
             if op_id not in _SPECS:
                 continue
@@ -360,6 +364,8 @@ class _NumbaWarmStart:
             floats[K.F_TV][:] = tv
             floats[K.F_META][K.M_HAS_WARM] = has_warm
             floats[K.F_META][K.M_TV_VALID] = tv_valid
+            # the next solve starts from exactly this policy, as the C solver's does
+            floats[K.F_META][K.M_EXACT_WARM] = has_warm
 
     def clear(self) -> None:
         clear_cache()
@@ -721,24 +727,27 @@ def _forward_hard(
     empty = np.zeros(0)
     b = np.empty(n_s)
     tv = np.empty(n_s * n_a)
+    exact = meta[K.M_EXACT_WARM] == 1.0
+    meta[K.M_EXACT_WARM] = 0.0
     if meta[K.M_HAS_WARM] == 1.0:
         actions[:] = ints[K.I_ACTIONS]
         v[:] = floats[K.F_V]
-        # One greedy step with the old values and the new reward predicts most of the
-        # actions that the move flips, which usually saves a policy evaluation. (T V of
-        # the old values is there if the gradient of the last call was taken.)
-        tv_old = floats[K.F_TV]
-        if meta[K.M_TV_VALID] != 1.0:
-            K.csr_matvec(indptr, indices, data, v, tv_old)
-        for i in range(n_s * n_a):
-            q[i] = r[i] + gamma * tv_old[i]
-        _improve(q, actions, n_s, n_a, tie_slack)
+        if not exact:
+            # One greedy step with the old values and the new reward predicts most of the
+            # actions that the move flips, which usually saves a policy evaluation. (T V
+            # of the old values is there if the gradient of the last call was taken.)
+            tv_old = floats[K.F_TV]
+            if meta[K.M_TV_VALID] != 1.0:
+                K.csr_matvec(indptr, indices, data, v, tv_old)
+            for i in range(n_s * n_a):
+                q[i] = r[i] + gamma * tv_old[i]
+            _improve(q, actions, n_s, n_a, tie_slack)
     else:
         K.argmax_rows(r, n_s, n_a, actions)
     meta[K.M_TV_VALID] = 0.0
     # The first evaluation of a warm call is usually followed by more flips: it is solved
     # to the loose tolerance only, and every later one (and a final refinement) to solve_rtol.
-    loose = meta[K.M_HAS_WARM] == 1.0 and not dense_mode
+    loose = meta[K.M_HAS_WARM] == 1.0 and not dense_mode and not exact
     it = 0
     while True:
         if it >= max_iter:
