@@ -438,6 +438,8 @@ def _read_netcdf(path: Path) -> az.InferenceData:
         # write over it
         with az.rc_context({"data.load": "eager"}):
             return az.from_netcdf(str(path))
+    except ImportError:  # no netcdf engine installed: not the file's fault
+        raise
     except Exception as err:
         raise ValueError(f"cannot read {path}: the file is truncated or corrupt ({err})") from err
 
