@@ -166,6 +166,7 @@ class PolicyWalk(ArrayStepShared):
         self.warm: WarmStartToken | None = None
         self._last_value: np.ndarray | None = None
         self._current_policy: np.ndarray | None = None
+        self._seen_solve: tuple[str, int] | None = None
         self.n_steps = 0
         self.n_accepted = 0
         super().__init__([value_var], shared, blocked=True, rng=rng)
@@ -182,11 +183,12 @@ class PolicyWalk(ArrayStepShared):
     def _eval(self, index: np.ndarray) -> tuple[float, SolverStats | None]:
         """The log density at grid ``index`` and the statistics of its solve (None if none
         ran: a backend without statistics, or a point where nothing was solved)."""
-        before = last_solver_stats()
         logp = float(self._logp(self._value_of(index)))
         stats = last_solver_stats()
-        if stats is None or (before is not None and stats.forward_calls == before.forward_calls):
-            return logp, None
+        key = None if stats is None else (stats.backend, stats.forward_calls)
+        if key is None or key == self._seen_solve:
+            return logp, None  # the statistics of an earlier solve
+        self._seen_solve = key
         return logp, stats
 
     # ------------------------------------------------------------------ the step
