@@ -6,7 +6,7 @@ import pytest
 pytest.importorskip("numba")
 
 from pymc_birl import envs  # noqa: E402
-from pymc_birl import value_parametrization as VP  # noqa: E402
+from pymc_birl.ops import logdet_op as VP  # noqa: E402
 from pymc_birl.ops._band_logdet import band_logdet, band_logdet_and_grad, band_plan  # noqa: E402
 
 
