@@ -95,7 +95,7 @@ class PolicyWalk(ArrayStepShared):
 
     name = "policywalk"
     default_blocked = True
-    stats_dtypes_shapes = {
+    stats_dtypes_shapes: dict[str, tuple[type, list[int]]] = {
         "accept": (np.float64, []),
         "accepted": (bool, []),
         "pi_iterations": (np.int64, []),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+from typing import Any, cast
 
 import numpy as np
 import pytensor.tensor as pt
@@ -41,8 +42,9 @@ class PolicyLogDet(Op):
     def __init__(self, mdp: TabularMDP) -> None:
         self.mdp = mdp
 
-    def make_node(self, policy) -> Apply:
-        policy = pt.as_tensor_variable(policy).astype("float64")
+    def make_node(self, *inputs: Any) -> Apply:
+        (policy_in,) = inputs
+        policy = pt.as_tensor_variable(policy_in).astype("float64")
         return Apply(self, [policy], [pt.scalar(dtype="float64")])
 
     def infer_shape(self, fgraph, node, input_shapes):
@@ -70,8 +72,9 @@ class PolicyLogDetGrad(Op):
     def __init__(self, mdp: TabularMDP) -> None:
         self.mdp = mdp
 
-    def make_node(self, policy) -> Apply:
-        policy = pt.as_tensor_variable(policy).astype("float64")
+    def make_node(self, *inputs: Any) -> Apply:
+        (policy_in,) = inputs
+        policy = pt.as_tensor_variable(policy_in).astype("float64")
         return Apply(self, [policy], [policy.type()])
 
     def infer_shape(self, fgraph, node, input_shapes):
@@ -135,11 +138,11 @@ def _logdet(mdp: TabularMDP, policy: np.ndarray) -> float:
         lu = spla.splu(sp.identity(n, format="csc") - mdp.discount * sp.csc_matrix(p))
         # I - gamma P is an M-matrix (strictly diagonally dominant): det > 0
         return float(np.log(np.abs(lu.U.diagonal())).sum() + np.log(np.abs(lu.L.diagonal())).sum())
-    dense = p.toarray() if sp.issparse(p) else np.asarray(p)
+    dense = p if isinstance(p, np.ndarray) else p.toarray()
     sign, logdet = np.linalg.slogdet(np.eye(n) - mdp.discount * dense)
     return float(logdet)
 
 
 def policy_logdet(policy, mdp: TabularMDP) -> pt.TensorVariable:
     """``log det(I - gamma P_pi)`` as a differentiable pytensor expression."""
-    return PolicyLogDet(mdp)(policy)
+    return cast(pt.TensorVariable, PolicyLogDet(mdp)(policy))

@@ -21,7 +21,7 @@ from __future__ import annotations
 import threading
 import weakref
 from collections import deque
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import pytensor.tensor as pt
@@ -73,7 +73,7 @@ class _CWarmStart:
 
     def restore(self, saved: object | None) -> None:
         _CACHE.warm.clear()
-        if saved:
+        if isinstance(saved, dict):
             _CACHE.warm.update(saved)  # keys are nodes, held weakly again
 
     def clear(self) -> None:
@@ -96,7 +96,8 @@ class _CWarmStart:
 
 
 def _saved_policies(saved: object) -> tuple[np.ndarray, ...]:
-    return tuple(sol.policy.copy() for sol in dict(saved).values())
+    solutions = saved.values() if isinstance(saved, dict) else ()
+    return tuple(sol.policy.copy() for sol in solutions)
 
 
 warm_start.register_backend("c", _CWarmStart(), _saved_policies)
@@ -165,7 +166,8 @@ class QStar(Op):
         self.dynamic_transitions = bool(dynamic_transitions)
 
     # ------------------------------------------------------------------ graph
-    def make_node(self, reward, discount, *extra) -> Apply:
+    def make_node(self, *inputs_in: Any) -> Apply:
+        reward, discount, *extra = inputs_in
         inputs = [
             pt.as_tensor_variable(reward).astype("float64"),
             pt.as_tensor_variable(discount).astype("float64"),
@@ -268,8 +270,8 @@ class QStarGrad(Op):
         self.bellman = bellman
         self.dynamic_transitions = bool(dynamic_transitions)
 
-    def make_node(self, *inputs) -> Apply:
-        inputs = [pt.as_tensor_variable(x).astype("float64") for x in inputs]
+    def make_node(self, *inputs_in: Any) -> Apply:
+        inputs = [pt.as_tensor_variable(x).astype("float64") for x in inputs_in]
         # outputs mirror the differentiable inputs (all but Q, the policy and Q's cotangent)
         outputs = [x.type() for x in inputs[:-3]]
         return Apply(self, inputs, outputs)
@@ -435,4 +437,6 @@ def q_star(
             )
         extra.append(transition_matrix)
     op = QStar(mdp, bellman, dynamic_transitions=transition_matrix is not None)
-    return op(reward, discount, *extra)[0]
+    outputs = op(reward, discount, *extra)
+    assert isinstance(outputs, list)  # Q and the (non-differentiable) policy
+    return cast(pt.TensorVariable, outputs[0])

@@ -199,7 +199,7 @@ class BellmanSolution:
     base_actions: np.ndarray | None = field(default=None, repr=False)
 
     @property
-    def factor(self) -> PolicyFactor:
+    def factor(self) -> PolicyFactor | LowRankUpdatedFactor:
         """LU factor of ``I - gamma P_pi`` for the solution's policy (computed on demand)."""
         if self._factor is None:
             self._factor = PolicyFactor(policy_matrix(self.t_cont, self.policy), self.discount)
@@ -266,8 +266,8 @@ def hard_policy_iteration(
         actions = np.argmax(reward if q_init is None else q_init, axis=1)
     rows_s = np.arange(n_s)
     for it in range(1, max_iter + 1):
-        factor = None
-        if base is not None:
+        factor: PolicyFactor | LowRankUpdatedFactor | None = None
+        if base is not None and base_actions is not None:
             changed = np.flatnonzero(actions != base_actions)
             if changed.size == 0:
                 factor = base

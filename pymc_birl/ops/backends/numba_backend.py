@@ -345,7 +345,7 @@ class _NumbaWarmStart:
         return out
 
     def restore(self, saved: object | None) -> None:
-        saved = dict(saved or {})
+        saved = saved if isinstance(saved, dict) else {}
         current = _this_threads_states()
         for op_id, (_ints, floats) in current.items():
             if op_id not in saved:
@@ -393,7 +393,9 @@ class _NumbaWarmStart:
 
 def _saved_policies(saved: object) -> tuple[np.ndarray, ...]:
     return tuple(
-        part[3].reshape(-1, part[7]).copy() for part in dict(saved).values() if part[5] == 1.0
+        part[3].reshape(-1, part[7]).copy()
+        for part in (saved.values() if isinstance(saved, dict) else ())
+        if part[5] == 1.0
     )
 
 
