@@ -59,6 +59,15 @@ class BIRL:
         ``prior_scale``, ``beta``, ``bellman``, ``identification``, ``reference_state``,
         ``deterministics``, ``parametrization``). Unknown names raise with the valid list.
 
+    Attributes
+    ----------
+    model : pymc.Model
+        The model :func:`pymc_birl.build_birl_model` built from the options.
+    idata : arviz.InferenceData or None
+        The last fit (None before :meth:`fit` or :meth:`load`).
+    fit_method : str or None
+        The method that produced ``idata`` (``"auto"`` resolved to the sampler it chose).
+
     Examples
     --------
     >>> import numpy as np
@@ -97,7 +106,7 @@ class BIRL:
     ) -> az.InferenceData:
         """Approximate the posterior and return InferenceData with ``log_likelihood``.
 
-        Runs :func:`pymc_birl.inference.fit` on :attr:`model`, so
+        Runs :func:`pymc_birl.inference.fit` on ``model``, so
         ``fit(build_birl_model(mdp, demos, **options), method=..., ...)`` gives the same
         draws for the same seed; the estimator adds two things: PolicyWalk's box defaults
         to ``r_max = 3 * prior_scale``, and the result always has an ``observed_data``
@@ -110,7 +119,7 @@ class BIRL:
             See :func:`pymc_birl.inference.fit` for each method and its defaults.
             ``"auto"`` (default) resolves to the NUTS of
             :func:`pymc_birl.inference.default_sampler`; the method run is stored in
-            ``idata.posterior.attrs["birl_fit_method"]`` and in :attr:`fit_method`.
+            ``idata.posterior.attrs["birl_fit_method"]`` and in ``fit_method``.
         random_seed : int, sequence of int or numpy Generator, optional
         progressbar : bool
         **sampler_options
@@ -120,14 +129,14 @@ class BIRL:
         Returns
         -------
         arviz.InferenceData
-            Also stored as :attr:`idata`.
+            Also stored as ``idata``.
 
         Raises
         ------
         KeyboardInterrupt
             When the fit is interrupted (Ctrl-C, or a ``callback`` that raises it). PyMC
             then returns the draws made so far; the estimator discards them and keeps its
-            previous :attr:`idata` and :attr:`fit_method`. The partial InferenceData, when
+            previous ``idata`` and ``fit_method``. The partial InferenceData, when
             PyMC returned one, is the exception's ``partial_idata`` attribute.
         """
         opts = dict(sampler_options)
@@ -301,7 +310,7 @@ class BIRL:
         Returns
         -------
         BIRL
-            With :attr:`idata` and :attr:`fit_method` of the saved fit.
+            With ``idata`` and ``fit_method`` of the saved fit.
 
         Raises
         ------
