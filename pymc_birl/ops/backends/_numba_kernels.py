@@ -3,10 +3,11 @@
 Everything here is ``@njit(cache=True)`` and takes plain arrays: no closures over arrays (numba
 would freeze them into read-only constants) and no global state. Helpers called in inner
 loops are plain ``njit`` functions, which LLVM inlines: numba's own ``inline="always"`` (IR
-inlining) made ILUT's elimination loop five times slower (measured: 1.40 against 0.29 ms
-for a 400-state soft factor). The per-thread warm starts and factorisations live in
-Python-owned arrays that :mod:`pymc_birl.ops.backends.numba_backend` hands to these kernels
-(see :data:`INTS` and :data:`FLOATS` for the layout).
+inlining) keeps LLVM from optimising ILUT's elimination loop as a whole and made it several
+times slower (``benchmarks/bench_backends.py op`` times the factorisation). The per-thread
+warm starts and factorisations live in Python-owned arrays that
+:mod:`pymc_birl.ops.backends.numba_backend` hands to these kernels (see :data:`INTS` and
+:data:`FLOATS` for the layout).
 
 Linear algebra
     Every exact policy evaluation solves ``M x = b`` with ``M = I - gamma P_pi`` (and the
@@ -129,10 +130,9 @@ _EPS = np.finfo(np.float64).eps
 
 # numba wraps negative (signed) indices around, a check on every access that also keeps LLVM
 # from optimising the loop; the hot sparse loops therefore index through unsigned copies
-# (``_U(k)``) of the stored int64 pointers and columns. Measured at 10^4 states (gamma
-# 0.99, best of 7 in alternated processes): T x with 1.2e5 entries 243-391 us against
-# 597-695 us signed (scipy: 160-210 us), an ILU solve 334-474 against 577-742 us, ILUT
-# 5.8-6.9 against 7.8-10.3 ms. (Never mix them with int64 arithmetic: numba makes a float.)
+# (``_U(k)``) of the stored int64 pointers and columns, which roughly halves the time of a
+# sparse product or triangular solve at 10^4 states (``benchmarks/bench_backends.py op``).
+# (Never mix them with int64 arithmetic: numba makes a float.)
 _U = np.uint64
 
 
@@ -570,10 +570,10 @@ def ilut_patch_rows(
     The rows refactored are the changed ones and the rows that read them through ``L``, up
     to ``depth`` links away; each is eliminated afresh against the current rows of ``U``.
     Rows further down keep their old elimination, so the result is a slightly inexact
-    preconditioner, as a stale factor is. Measured on a 10^4-state gridworld (gamma 0.95,
-    random flips; a fresh factor needs 6-7 GMRES iterations): 5 / 20 / 100 changed rows
-    cost 4 / 16 / 25 iterations more with the stale factor, 3 / 11 / 26 more with only the
-    changed rows refactored, and 1 / 1 / 1 more at depth 2 (which refactors 8x as many rows).
+    preconditioner, as a stale factor is. Refactoring only the changed rows leaves most of
+    a stale factor's extra GMRES iterations; two links deep recovers nearly a fresh factor's
+    count for a fraction of its cost (the choice of ``numba_patch_depth`` in
+    :class:`~pymc_birl.ops.solver.SolverConfig`).
 
     The factor is updated in place: refactored rows are appended to the pools (``used``
     holds the entries in use of the L and U pools and is updated); a full pool is compacted

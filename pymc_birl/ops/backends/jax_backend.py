@@ -22,9 +22,9 @@ Forward
       JAX has no sparse direct solver. Memory is linear in the number of transitions.
       Newton's steps are solved inexactly, to a relative accuracy of ``sqrt(residual)``
       (at most ``jax_newton_loosest_rtol``, at least ``solve_rtol``): the fixed-point test
-      decides convergence, so
-      Q is as accurate as with exact steps, at 2.5x less cost at 400 states (soft, gamma
-      0.9: 4.5 against 11.3 ms per gradient on a CPU). Policy evaluations of the hard
+      decides convergence, so Q is as accurate as with exact steps, while the early steps,
+      whose corrections are large anyway, cost a few GMRES iterations instead of a full
+      solve (``benchmarks/bench_backends.py op`` measures it). Policy evaluations of the hard
       operator and the adjoint are solved to ``solve_rtol``.
 
     The tolerances and limits are those of :class:`pymc_birl.ops.solver.SolverConfig`, read

@@ -25,7 +25,7 @@ Algorithm
 State
     Warm starts and factors live in Python-owned arrays, one set per thread and Op (nutpie
     runs chains as threads: a shared set would race). Each call fetches its thread's set in
-    a ``numba.objmode`` block (about 3 microseconds) and then works on it natively. numba
+    a ``numba.objmode`` block (a few microseconds) and then works on it natively. numba
     freezes arrays captured by closures into read-only constants, so none are captured.
     :mod:`pymc_birl.ops.warm_start` saves, restores and clears the warm-start part of this
     thread's states (the last policy and values) and reads the last solve's statistics.
@@ -264,8 +264,8 @@ def _pin_thread_state() -> None:
 
     nutpie runs chains on threads that Python did not start. There, every objmode entry
     (``PyGILState_Ensure``) creates a Python thread state and its exit destroys it again;
-    with two chains that cost about 0.25 ms per gradient, more than a 5x5 gridworld's whole
-    logp + gradient, and made two threads slower than one. One unmatched
+    with two chains that cost more than a small gridworld's whole logp + gradient, and made
+    two threads slower than one. One unmatched
     ``PyGILState_Ensure`` per thread keeps the state (the GIL itself is still released at
     every objmode exit); what stays behind is one thread state per native thread that ever
     called the solver.
@@ -685,9 +685,9 @@ def _solve(  # noqa: C901
     return ints, floats, OK
 
 
-# The drivers below are inlined into the solver's cfunc at numba's IR level (measured: a warm
-# 10^4-state hard call 15% faster than with calls); the kernels' inner-loop helpers are not
-# (see _numba_kernels).
+# The drivers below are inlined into the solver's cfunc at numba's IR level (a warm call at
+# 10^4 states was measurably faster than with calls: benchmarks/bench_backends.py op); the
+# kernels' inner-loop helpers are not (see _numba_kernels).
 @numba.njit(cache=True, inline="always")
 def _improve(q, actions, n_s, n_a, tie_slack):
     """Greedy policy improvement in place; returns whether an action changed.
