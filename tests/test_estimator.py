@@ -40,7 +40,8 @@ def test_map_and_advi(problem):
     assert idata.posterior.sizes["draw"] == 50 and "log_likelihood" in idata.groups()
 
 
-def test_summary_predictive_save_load(problem, tmp_path):
+def test_summary_predictive_save_load(problem, tmp_path, prior_sample):
+    # plumbing around a fit: pm.sample is mocked by prior draws (prior_sample)
     mdp, demos = problem
     birl = BIRL(mdp, demos, beta=4.0, bellman="soft", prior="laplace", prior_scale=0.5)
     birl.fit(random_seed=2, progressbar=False, **FAST)
@@ -106,20 +107,63 @@ def test_save_refuses_unserialisable_options(problem, tmp_path):
         birl.save(tmp_path / "x.nc")
 
 
-@pytest.mark.parametrize("method", ["nutpie", "numpyro", "blackjax"])
-def test_fit_with_external_nuts_samplers(problem, method):
-    """The external NUTS samplers run through the numba / JAX implementations of the Op and
-    return the same InferenceData layout, log likelihood included."""
-    pytest.importorskip(method)
-    mdp, demos = problem
-    birl = BIRL(mdp, demos, beta=4.0, bellman="soft")
-    idata = birl.fit(method=method, random_seed=2, progressbar=False, draws=40, tune=40, chains=1)
+@pytest.fixture
+def prior_sample(monkeypatch):
+    """Replaces pm.sample by draws from the prior (no sampler, no compile): for the tests of
+    what BIRL does around a fit. Records the keyword arguments of each call."""
+    import pymc as pm
+
+    calls = []
+
+    def fake(*, draws=1000, chains=1, random_seed=None, **kwargs):
+        calls.append(kwargs)
+        assert chains == 1
+        prior = pm.sample_prior_predictive(draws, var_names=["reward"], random_seed=random_seed)
+        return az.InferenceData(posterior=prior.prior)
+
+    monkeypatch.setattr(pm, "sample", fake)
+    return calls
+
+
+def _check_external_fit(birl, idata, mdp, demos, method):
     assert {"posterior", "log_likelihood", "observed_data"} <= set(idata.groups())
     assert idata.posterior["reward"].dims == ("chain", "draw", "state")
     assert idata.posterior["reward"].shape == (1, 40, mdp.n_states)
     assert idata.log_likelihood["actions"].shape == (1, 40, demos.n_steps)
     assert idata.posterior.attrs["birl_fit_method"] == method
     assert np.isfinite(idata.posterior["reward"].values).all()
+
+
+@pytest.mark.parametrize("method", ["nutpie", "numpyro", "blackjax"])
+def test_external_nuts_samplers_layout(problem, prior_sample, method):
+    """BIRL.fit around an external NUTS sampler (mocked by prior draws): the InferenceData
+    layout, the sampler asked for and a log likelihood whatever the sampler returned; the
+    log likelihood is the numpy one at each draw."""
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=4.0, bellman="soft")
+    idata = birl.fit(method=method, random_seed=2, progressbar=False, draws=40, tune=40, chains=1)
+    assert prior_sample[-1]["nuts_sampler"] == method
+    _check_external_fit(birl, idata, mdp, demos, method)
+    r = idata.posterior["reward"].values[0, 5]
+    q = P.value_iteration(mdp, r, bellman="soft", beta=4.0)
+    logp = 4.0 * q - np.log(np.exp(4.0 * q).sum(axis=1, keepdims=True))
+    np.testing.assert_allclose(
+        idata.log_likelihood["actions"].values[0, 5], logp[demos.states, demos.actions], atol=1e-8
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["nutpie", "numpyro", "blackjax"])
+def test_fit_with_external_nuts_samplers(problem, method):
+    """The external NUTS samplers run through the numba / JAX implementations of the Op and
+    return the same InferenceData layout, log likelihood included (real sampling: slow; the
+    default pass has the mocked layout test above, and tests/inference/test_samplers_backends
+    checks each sampler's logp against numpy)."""
+    pytest.importorskip(method)
+    mdp, demos = problem
+    birl = BIRL(mdp, demos, beta=4.0, bellman="soft")
+    idata = birl.fit(method=method, random_seed=2, progressbar=False, draws=40, tune=40, chains=1)
+    _check_external_fit(birl, idata, mdp, demos, method)
 
 
 def test_auto_method_uses_the_default_sampler(problem, monkeypatch):

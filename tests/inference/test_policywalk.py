@@ -43,6 +43,7 @@ def _exact_grid_posterior(mdp, demos, grid_axis, beta, log_prior):
     return grid, p / p.sum(), logpost
 
 
+@pytest.mark.slow
 def test_policywalk_matches_quadrature_posterior():
     mdp, demos = tiny_problem()
     mean, sd = quadrature_posterior(mdp, demos, beta=2.0, n_grid=41, half_width=4.0)
@@ -71,6 +72,7 @@ def test_policywalk_matches_quadrature_posterior():
     np.testing.assert_allclose(summary["sd"].to_numpy(), sd, rtol=0.1)
 
 
+@pytest.mark.slow
 def test_detailed_balance_on_a_tiny_grid():
     # The chain's empirical distribution over the 16 grid points equals the exact discrete
     # posterior: this fails if the acceptance used a ratio of log densities, or if rejected

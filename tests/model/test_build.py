@@ -3,7 +3,7 @@ import matplotlib
 import numpy as np
 import pymc as pm
 import pytest
-from reference_posteriors import quadrature_posterior, tiny_problem
+from reference_posteriors import batched_q, quadrature_posterior, tiny_problem
 
 from pymc_birl import (
     Demonstrations,
@@ -46,6 +46,25 @@ def nuts_hard(tiny):
         )
 
 
+@pytest.fixture(scope="module")
+def nuts_small(tiny):
+    """A few NUTS draws for the plumbing tests (layout, log likelihood, LOO): what they check
+    holds draw by draw, so 2 x 60 draws do (the exact-posterior checks, in the slow pass,
+    use nuts_hard)."""
+    mdp, demos = tiny
+    with build_birl_model(mdp, demos, beta=BETA):
+        return pm.sample(
+            60,
+            tune=60,
+            chains=2,
+            cores=1,
+            random_seed=11,
+            progressbar=False,
+            compute_convergence_checks=False,
+            idata_kwargs={"log_likelihood": True},
+        )
+
+
 def _check_against_exact(idata, mean, sd, *, z_max=4.0, sd_rtol=0.1):
     summary = az.summary(idata, var_names=["reward"])
     z = (summary["mean"].to_numpy() - mean) / summary["mcse_mean"].to_numpy()
@@ -54,12 +73,14 @@ def _check_against_exact(idata, mean, sd, *, z_max=4.0, sd_rtol=0.1):
 
 
 # ---------------------------------------------------------------- exact posteriors
+@pytest.mark.slow
 def test_nuts_matches_quadrature_hard(nuts_hard, exact_hard):
     mean, sd = exact_hard
     _check_against_exact(nuts_hard, mean, sd)
     assert az.rhat(nuts_hard)["reward"].max() < 1.01
 
 
+@pytest.mark.slow
 def test_nuts_matches_quadrature_soft(tiny):
     mdp, demos = tiny
     mean, sd = quadrature_posterior(
@@ -81,6 +102,7 @@ def test_nuts_matches_quadrature_soft(tiny):
     _check_against_exact(idata, mean, sd)
 
 
+@pytest.mark.slow
 def test_metropolis_matches_quadrature(tiny, exact_hard):
     # Metropolis is exact too: same z-score criterion, with its (smaller) ESS in the MCSE.
     mdp, demos = tiny
@@ -98,6 +120,7 @@ def test_metropolis_matches_quadrature(tiny, exact_hard):
     _check_against_exact(idata, mean, sd, sd_rtol=0.15)
 
 
+@pytest.mark.slow
 def test_advi_and_map_land_near_the_posterior_mean(tiny, exact_hard):
     # Neither is exact: ADVI's mean-field Gaussian and the mode of a slightly skewed posterior
     # are expected within a fraction of a posterior sd of the mean on this near-Gaussian
@@ -114,41 +137,54 @@ def test_advi_and_map_land_near_the_posterior_mean(tiny, exact_hard):
 
 
 # ---------------------------------------------------------------- InferenceData plumbing
-def test_inference_data_groups_and_dims(nuts_hard, tiny):
+def test_inference_data_groups_and_dims(nuts_small, tiny):
     mdp, demos = tiny
     assert {"posterior", "log_likelihood", "observed_data", "sample_stats"} <= set(
-        nuts_hard.groups()
+        nuts_small.groups()
     )
-    assert nuts_hard.posterior["reward"].dims == ("chain", "draw", "state")
-    assert nuts_hard.log_likelihood["actions"].dims == ("chain", "draw", "step")
-    assert nuts_hard.observed_data["actions"].dims == ("step",)
-    np.testing.assert_array_equal(nuts_hard.observed_data["actions"], demos.actions)
-    assert nuts_hard.posterior.coords["state"].values.tolist() == [0, 1, 2]
-    loo = az.loo(nuts_hard)
-    assert np.isfinite(loo.elpd_loo)
-    axes = az.plot_trace(nuts_hard, var_names=["reward"])
+    assert nuts_small.posterior["reward"].dims == ("chain", "draw", "state")
+    assert nuts_small.log_likelihood["actions"].dims == ("chain", "draw", "step")
+    assert nuts_small.observed_data["actions"].dims == ("step",)
+    np.testing.assert_array_equal(nuts_small.observed_data["actions"], demos.actions)
+    assert nuts_small.posterior.coords["state"].values.tolist() == [0, 1, 2]
+    # LOO from the stored log likelihood equals LOO from one computed here by independent
+    # value iteration (reference_posteriors.batched_q) at every draw
+    rewards = nuts_small.posterior["reward"].to_numpy()
+    n_chain, n_draw = rewards.shape[:2]
+    q = batched_q(mdp.transition_matrix, mdp.discount, rewards.reshape(-1, 3), "hard", BETA)
+    logits = BETA * q[:, demos.states, :]
+    ll = logits[:, np.arange(demos.n_steps), demos.actions] - np.log(np.exp(logits).sum(axis=2))
+    by_hand = az.from_dict(
+        posterior={"reward": rewards},
+        log_likelihood={"actions": ll.reshape(n_chain, n_draw, demos.n_steps)},
+    )
+    loo = az.loo(nuts_small)
+    np.testing.assert_allclose(loo.elpd_loo, az.loo(by_hand).elpd_loo, rtol=1e-8)
+    np.testing.assert_allclose(loo.p_loo, az.loo(by_hand).p_loo, rtol=1e-6, atol=1e-8)
+    axes = az.plot_trace(nuts_small, var_names=["reward"])
     assert axes.shape == (1, 2)
 
 
-def test_log_likelihood_matches_direct_computation(nuts_hard, tiny):
+def test_log_likelihood_matches_direct_computation(nuts_small, tiny):
     mdp, demos = tiny
-    r = nuts_hard.posterior["reward"].isel(chain=0, draw=7).to_numpy()
+    r = nuts_small.posterior["reward"].isel(chain=0, draw=7).to_numpy()
     q = P.value_iteration(mdp, r)
     logp = BETA * q - np.log(np.exp(BETA * q).sum(axis=1, keepdims=True))
     expected = logp[demos.states, demos.actions]
-    got = nuts_hard.log_likelihood["actions"].isel(chain=0, draw=7).to_numpy()
+    got = nuts_small.log_likelihood["actions"].isel(chain=0, draw=7).to_numpy()
     np.testing.assert_allclose(got, expected, atol=1e-9)
 
 
-def test_trajectory_loo(nuts_hard):
-    by_traj = trajectory_log_likelihood(nuts_hard)
+def test_trajectory_loo(nuts_small):
+    by_traj = trajectory_log_likelihood(nuts_small)
     ll = by_traj.log_likelihood["actions"]
     assert ll.dims == ("chain", "draw", "trajectory") and ll.sizes["trajectory"] == 1
     np.testing.assert_allclose(
-        ll.sum("trajectory"), nuts_hard.log_likelihood["actions"].sum("step")
+        ll.sum("trajectory"), nuts_small.log_likelihood["actions"].sum("step")
     )
 
 
+@pytest.mark.slow
 def test_posterior_predictive_simulates_expert_actions(nuts_hard, tiny):
     mdp, demos = tiny
     model = build_birl_model(mdp, demos, beta=BETA)

@@ -130,7 +130,7 @@ def test_valuewalk_nuts_matches_quadrature_posterior():
 
 
 def test_value_model_runs_with_the_other_samplers():
-    from reference_posteriors import tiny_problem
+    from reference_posteriors import batched_q, tiny_problem
 
     mdp, demos = tiny_problem()
     model = build_birl_model(mdp, demos, beta=2.0, bellman="soft", parametrization="value")
@@ -150,7 +150,15 @@ def test_value_model_runs_with_the_other_samplers():
     with reward_model:
         map_reward = pm.find_MAP(progressbar=False)
     # The mode in V-space is not the mode in R-space (the Jacobian moves it), so compare the
-    # V-space MAP's reward with the R-space MAP only loosely, and check the rest is finite.
+    # V-space MAP's reward with the R-space MAP only loosely.
     assert np.abs(map_point["reward"] - map_reward["reward"]).max() < 0.5
-    assert np.isfinite(metro.posterior["reward"]).all()
-    assert np.isfinite(approx.sample(10).posterior["reward"]).all()
+    # Every Metropolis and ADVI draw is a consistent (value, reward) pair: soft value
+    # iteration of the drawn reward, written independently in tests/reference_posteriors.py,
+    # gives back the drawn values.
+    for post in (metro.posterior, approx.sample(10, random_seed=1).posterior):
+        values = post["value"].to_numpy().reshape(-1, mdp.n_states)
+        rewards = post["reward"].to_numpy().reshape(-1, mdp.n_states)
+        q = batched_q(mdp.transition_matrix, mdp.discount, rewards, "soft", 2.0)
+        m = q.max(axis=2)
+        v_back = m + np.log(np.exp(2.0 * (q - m[..., None])).sum(axis=2)) / 2.0
+        np.testing.assert_allclose(v_back, values, atol=1e-8)
