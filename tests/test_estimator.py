@@ -22,7 +22,15 @@ FAST = {"draws": 60, "tune": 60, "chains": 1, "compute_convergence_checks": Fals
 def test_fit_methods_return_idata_with_log_likelihood(problem, method):
     mdp, demos = problem
     birl = BIRL(mdp, demos, beta=4.0)
-    idata = birl.fit(method=method, random_seed=1, progressbar=False, **FAST)
+    # layout only: the C backend (a NUMBA compile of each model would be most of the time;
+    # test_pymc_samplers_are_compiled_by_numba checks that NUMBA is the default)
+    idata = birl.fit(
+        method=method,
+        random_seed=1,
+        progressbar=False,
+        compile_kwargs={"mode": "FAST_RUN"},
+        **FAST,
+    )
     assert {"posterior", "log_likelihood", "observed_data"} <= set(idata.groups())
     assert idata.posterior["reward"].dims == ("chain", "draw", "state")
     assert idata.log_likelihood["actions"].dims[-1] == "step"
@@ -36,7 +44,8 @@ def test_map_and_advi(problem):
     r = idata.posterior["reward"].values[0, 0]
     # the MAP's greedy policy walks to the rewarded corner
     assert np.argmax(r) == mdp.n_states - 1
-    idata = birl.fit(method="advi", n=2000, draws=50, random_seed=0, progressbar=False)
+    # layout only: 300 ADVI iterations (it was 2000; nothing here depends on convergence)
+    idata = birl.fit(method="advi", n=300, draws=50, random_seed=0, progressbar=False)
     assert idata.posterior.sizes["draw"] == 50 and "log_likelihood" in idata.groups()
 
 

@@ -105,6 +105,7 @@ def test_value_parametrization_errors():
         )
 
 
+@pytest.mark.slow
 def test_valuewalk_nuts_matches_quadrature_posterior():
     import arviz as az
     from reference_posteriors import quadrature_posterior, tiny_problem
