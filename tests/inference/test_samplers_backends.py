@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pymc as pm
 import pytest
-from _backend_helpers import assert_means_agree
+from reference_posteriors import tiny_problem
 
 from pymc_birl import build_birl_model, envs, simulate_demonstrations
 from pymc_birl.inference.sampling import pymc_compile_kwargs
@@ -24,9 +24,62 @@ def _model(side, bellman, reward="state", *, deterministics=(), n_traj=10, horiz
     return mdp, model
 
 
-def _reward_draws(idata):
-    post = idata.posterior["reward"]
-    return post.values.reshape(post.sizes["chain"] * post.sizes["draw"], -1)
+def assert_means_agree(idata, ref, label, var_name="reward"):
+    """Posterior means within 5 Monte Carlo standard errors (plus a small floor)."""
+    import arviz as az
+
+    a = az.summary(idata, var_names=[var_name], kind="all")
+    b = az.summary(ref, var_names=[var_name], kind="all")
+    se = np.sqrt(a["mcse_mean"].values ** 2 + b["mcse_mean"].values ** 2)
+    diff = np.abs(a["mean"].values - b["mean"].values)
+    assert np.all(diff <= 5 * se + 0.05), (label, diff.max(), se.max())
+
+
+# ---------------------------------------------------------------------- independent logp
+def _numpy_log_posterior(mdp, demos, rewards, *, beta, bellman):
+    """log N(0, 1) prior + Boltzmann log likelihood of every reward draw, by value iteration
+    written here in numpy (no library solver). rewards: (G, S) or (G, S, A); the MDP must
+    have no terminal states (tiny_problem's chain has none)."""
+    t, gamma = mdp.transition_matrix, mdp.discount
+    r = rewards if rewards.ndim == 3 else np.repeat(rewards[:, :, None], t.shape[1], axis=2)
+    q = np.zeros_like(r)
+    for _ in range(5000):
+        m = q.max(axis=2)
+        if bellman == "hard":
+            v = m
+        else:
+            v = m + np.log(np.exp(beta * (q - m[..., None])).sum(axis=2)) / beta
+        q_new = r + gamma * np.einsum("sat,gt->gsa", t, v)
+        if np.abs(q_new - q).max() < 1e-13:
+            break
+        q = q_new
+    logits = beta * q_new[:, demos.states, :]
+    m = logits.max(axis=2, keepdims=True)
+    log_norm = m[..., 0] + np.log(np.exp(logits - m).sum(axis=2))
+    loglik = (logits[:, np.arange(demos.n_steps), demos.actions] - log_norm).sum(axis=1)
+    flat = rewards.reshape(rewards.shape[0], -1)
+    prior = (-0.5 * flat**2 - 0.5 * np.log(2 * np.pi)).sum(axis=1)
+    return loglik + prior
+
+
+def _sampler_logp(idata, sampler):
+    """The log density the sampler recorded at each draw (numpyro's lp is its potential
+    energy, -logp; nutpie calls it logp)."""
+    stats = idata.sample_stats
+    if sampler == "nutpie":
+        return stats["logp"].values.reshape(-1)
+    lp = stats["lp"].values.reshape(-1)
+    return -lp if sampler == "numpyro" else lp
+
+
+def _assert_sampler_logp_is_the_posterior(idata, sampler, mdp, demos, *, beta, bellman):
+    """The draws are finite and the sampler targeted this posterior: its recorded logp at
+    every draw equals the numpy log posterior there."""
+    post = idata.posterior["reward"].values
+    draws = post.reshape(-1, *post.shape[2:])
+    assert np.all(np.isfinite(draws))
+    expected = _numpy_log_posterior(mdp, demos, draws, beta=beta, bellman=bellman)
+    np.testing.assert_allclose(_sampler_logp(idata, sampler), expected, rtol=1e-6, atol=1e-6)
 
 
 # ---------------------------------------------------------------------- numba mode
@@ -49,7 +102,16 @@ def test_numba_mode_has_no_object_mode_fallback():
     np.testing.assert_allclose(grad_numba, grad_c, rtol=1e-8, atol=1e-8)
 
 
-def test_nutpie_chains_as_threads_are_isolated():
+@pytest.fixture(scope="module")
+def nutpie_compiled():
+    """One 12x12 soft model compiled by nutpie once for the module's nutpie tests (a compile
+    is most of such a test's time; the draws here are few)."""
+    nutpie = pytest.importorskip("nutpie")
+    mdp, model = _model(12, "soft", n_traj=20, horizon=10)
+    return mdp, model, nutpie.compile_pymc_model(model)
+
+
+def test_nutpie_chains_as_threads_are_isolated(nutpie_compiled):
     """3 chains on 3 threads: every stored gradient equals a single-threaded C evaluation.
 
     A warm-start cache shared between threads would race and return other chains' (or
@@ -58,8 +120,7 @@ def test_nutpie_chains_as_threads_are_isolated():
     nutpie = pytest.importorskip("nutpie")
     from pymc_birl.ops.backends import numba_backend
 
-    mdp, model = _model(12, "soft", n_traj=20, horizon=10)
-    compiled = nutpie.compile_pymc_model(model)
+    mdp, model, compiled = nutpie_compiled
     numba_backend.clear_cache()
     idata = nutpie.sample(
         compiled,
@@ -83,21 +144,31 @@ def test_nutpie_chains_as_threads_are_isolated():
         np.testing.assert_allclose(grads[i], g, rtol=1e-8, atol=1e-8)
 
 
-def test_nutpie_draws_repeat_with_the_same_seed():
+def test_nutpie_draws_repeat_with_the_same_seed(nutpie_compiled, monkeypatch):
     """Two runs with one seed in one process give the same draws: sampling.sample starts
     from fresh solver state (nutpie's new threads could otherwise reuse an earlier
-    thread's id, and its warm starts, which change solutions in their last bits)."""
-    pytest.importorskip("nutpie")
+    thread's id, and its warm starts, which change solutions in their last bits).
+
+    Both runs go through sampling.sample; nutpie's compile is replaced by the module's one
+    compiled model (the solver state under test lives in the numba backend, not in the
+    compiled model). 15 + 15 draws on 2 chains are enough to show repeatability.
+    """
+    nutpie = pytest.importorskip("nutpie")
     from pymc_birl.inference import sampling
 
-    _mdp, model = _model(10, "soft")
+    _mdp, model, compiled = nutpie_compiled
+    compiles = []
+    monkeypatch.setattr(
+        nutpie, "compile_pymc_model", lambda *a, **k: compiles.append(k) or compiled
+    )
     runs = [
         sampling.sample(
-            model, nuts_sampler="nutpie", draws=100, tune=150, chains=2, random_seed=3,
+            model, nuts_sampler="nutpie", draws=15, tune=15, chains=2, random_seed=3,
             progressbar=False,
         ).posterior["reward"].values
         for _ in range(2)
     ]  # fmt: skip
+    assert len(compiles) == 2
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
@@ -121,6 +192,7 @@ def tiny_reference():
     return model, idata
 
 
+@pytest.mark.slow
 def test_numpyro_vectorized_matches_pymc(tiny_reference):
     pytest.importorskip("numpyro")
     model, ref = tiny_reference
@@ -153,18 +225,22 @@ def test_nutpie_matches_pymc(tiny_reference):
 
 
 def test_blackjax_runs_hard_state_action():
+    """blackjax samples a hard state-action model: its logp at every draw is the numpy log
+    posterior (20 + 20 draws: the check is exact at each draw, not a Monte Carlo one)."""
     pytest.importorskip("blackjax")
-    _mdp, model = _model(3, "hard", "state_action")
+    mdp, demos = tiny_problem()
+    model = build_birl_model(mdp, demos, beta=2.0, bellman="hard", reward_kind="state_action")
     with model:
         idata = pm.sample(
-            draws=60,
-            tune=60,
+            draws=20,
+            tune=20,
             chains=1,
             nuts_sampler="blackjax",
             random_seed=8,
             progressbar=False,
         )
-    assert np.all(np.isfinite(_reward_draws(idata)))
+    assert idata.posterior["reward"].shape == (1, 20, 3, 2)
+    _assert_sampler_logp_is_the_posterior(idata, "blackjax", mdp, demos, beta=2.0, bellman="hard")
 
 
 def test_jax_logp_vmaps_over_chains():
@@ -192,18 +268,22 @@ def test_jax_logp_vmaps_over_chains():
 @pytest.mark.parametrize("bellman", ["hard", "soft"])
 @pytest.mark.parametrize("reward", ["state", "state_action"])
 def test_every_sampler_runs(sampler, bellman, reward):
+    """Every sampler on every Bellman operator and reward kind targets the posterior: its
+    recorded logp at each draw is the numpy log posterior (an exact per-draw check, so 30 +
+    30 draws on 2 chains suffice; it was 100 + 100 and only checked that draws are finite)."""
     pytest.importorskip(sampler)
-    _mdp, model = _model(4, bellman, reward)
+    mdp, demos = tiny_problem()
+    model = build_birl_model(mdp, demos, beta=2.0, bellman=bellman, reward_kind=reward)
     with model:
         idata = pm.sample(
-            draws=100,
-            tune=100,
+            draws=30,
+            tune=30,
             chains=2,
             nuts_sampler=sampler,
             random_seed=9,
             progressbar=False,
         )
-    assert np.all(np.isfinite(_reward_draws(idata)))
+    _assert_sampler_logp_is_the_posterior(idata, sampler, mdp, demos, beta=2.0, bellman=bellman)
 
 
 @pytest.mark.slow
@@ -212,10 +292,12 @@ def test_nutpie_compile_pymc_model_backends(backend):
     nutpie = pytest.importorskip("nutpie")
     if backend == "jax":
         pytest.importorskip("jax")
-    _mdp, model = _model(4, "soft", "state_action")
+    mdp, demos = tiny_problem()
+    model = build_birl_model(mdp, demos, beta=2.0, bellman="soft", reward_kind="state_action")
     compiled = nutpie.compile_pymc_model(model, backend=backend)
-    idata = nutpie.sample(compiled, draws=100, tune=100, chains=2, seed=3, progress_bar=False)
-    assert np.all(np.isfinite(_reward_draws(idata)))
+    # an exact per-draw check of the logp, so 30 + 30 draws suffice (it was 100 + 100)
+    idata = nutpie.sample(compiled, draws=30, tune=30, chains=2, seed=3, progress_bar=False)
+    _assert_sampler_logp_is_the_posterior(idata, "nutpie", mdp, demos, beta=2.0, bellman="soft")
 
 
 def test_default_chain_method():

@@ -1,5 +1,7 @@
 """pymc_birl.inference.fit: the one inference path, its per-method defaults, and BIRL.fit."""
 
+import importlib.util
+
 import numpy as np
 import pymc as pm
 import pytest
@@ -11,7 +13,16 @@ from pymc_birl.inference import FIT_METHODS, fit, sample
 
 MDP = envs.chain(3)
 DEMOS = Demonstrations([0, 1, 2, 1, 0], [1, 1, 1, 1, 1])
-CHEAP = {"draws": 30, "tune": 30, "chains": 1, "compute_convergence_checks": False}
+# Plumbing: the same seed through two entry points gives the same draws, whatever their
+# number; 10 + 10 draws and the C backend (a numba compile of the model would be most of the
+# test's time; test_nuts_defaults and test_metropolis_defaults check that NUMBA is the default).
+CHEAP = {
+    "draws": 10,
+    "tune": 10,
+    "chains": 1,
+    "compute_convergence_checks": False,
+    "compile_kwargs": {"mode": "FAST_RUN"},
+}
 
 
 def _model(**options):
@@ -217,3 +228,63 @@ def test_bad_methods_and_options():
     with pytest.raises(TypeError, match="method="):
         fit(_model(), nuts_sampler="nutpie")
     assert FIT_METHODS[0] == "auto" and "policywalk" in FIT_METHODS
+
+
+# ---------------------------------------------------------------------- sampler selection
+# (moved from tests/ops/backends/test_registration.py: they test this layer)
+def test_available_and_default_sampler():
+    avail = sampling.available_samplers()
+    assert avail[-1] == "pymc"
+    assert sampling.default_sampler() == avail[0]
+    assert sampling.default_sampler(n_states=10) in avail
+    # from PYMC_NUTS_MIN_STATES states on, PyMC's NUTS on the native numba Op
+    large = sampling.PYMC_NUTS_MIN_STATES
+    assert sampling.default_sampler(n_states=large - 1) == avail[0]
+    expected = "pymc" if importlib.util.find_spec("numba") else avail[0]
+    assert sampling.default_sampler(n_states=large) == expected
+
+
+@pytest.mark.slow
+def test_sample_helper_picks_a_sampler():
+    from pymc_birl import build_birl_model, simulate_demonstrations
+
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    true = np.zeros(9)
+    true[-1] = 1.0
+    demos = simulate_demonstrations(mdp, true, beta=5.0, n_trajectories=5, horizon=5, rng=0)
+    model = build_birl_model(mdp, demos, beta=5.0, bellman="soft")
+    idata = sampling.sample(model, draws=30, tune=30, chains=1, progressbar=False)
+    assert idata.posterior["reward"].shape[-1] == 9
+
+
+def test_sample_helper_compiles_pymc_nuts_with_numba(monkeypatch):
+    """sampling.sample(nuts_sampler="pymc") asks PyMC for the numba backend, keeping a mode
+    the caller gave; the external samplers get no compile_kwargs."""
+    pytest.importorskip("numba")
+    import pymc as pm
+
+    from pymc_birl import build_birl_model, simulate_demonstrations
+
+    seen = []
+    import arviz as az
+
+    def fake_sample(**kwargs):
+        seen.append(kwargs)
+        return az.from_dict(
+            posterior={"reward": np.zeros((1, 1, 9))},
+            log_likelihood={"actions": np.zeros((1, 1, 3))},
+        )
+
+    monkeypatch.setattr(pm, "sample", fake_sample)
+    mdp = envs.gridworld(3, 3, slip=0.1)
+    demos = simulate_demonstrations(
+        mdp, np.eye(9)[-1], beta=5.0, n_trajectories=2, horizon=3, rng=0
+    )
+    model = build_birl_model(mdp, demos, beta=5.0)
+    sampling.sample(model, nuts_sampler="pymc")
+    assert seen[-1]["compile_kwargs"] == {"mode": "NUMBA"}
+    sampling.sample(model, nuts_sampler="pymc", compile_kwargs={"mode": "FAST_COMPILE"})
+    assert seen[-1]["compile_kwargs"] == {"mode": "FAST_COMPILE"}
+    sampling.sample(model, nuts_sampler="nutpie")
+    assert "compile_kwargs" not in seen[-1]
+    assert sampling.pymc_compile_kwargs({"mode": "JAX", "x": 1}) == {"mode": "JAX", "x": 1}

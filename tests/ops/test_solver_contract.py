@@ -382,7 +382,17 @@ def test_invalid_runtime_values_follow_one_rule(mode):
         else:
             with pytest.raises(ValueError, match=match):
                 call()
-    assert np.all(np.isfinite(np.asarray(f_hard(x, 0.9))))
+    # after the refusals, valid values give the independent planners' Q
+    y = np.linspace(-0.5, 0.5, mdp.n_states)
+    np.testing.assert_allclose(
+        np.asarray(f_hard(y, mdp.discount)), P.policy_iteration(mdp, y), rtol=1e-8, atol=1e-8
+    )
+    np.testing.assert_allclose(
+        np.asarray(f_soft(y, 1.5)),
+        P.soft_policy_iteration(mdp, y, beta=1.5),
+        rtol=1e-8,
+        atol=1e-8,
+    )
     # constants are refused when the graph is built, on every backend
     with pytest.raises(ValueError, match="discount"):
         q_star(r, mdp, discount=1.0)

@@ -1,6 +1,6 @@
-"""Lazy registration with pytensor's dispatchers, sampler selection, solver state."""
+"""Lazy registration with pytensor's dispatchers, solver state (sampler selection is tested
+in tests/inference/test_sampling.py)."""
 
-import importlib.util
 import subprocess
 import sys
 import textwrap
@@ -10,7 +10,6 @@ import pytensor
 import pytensor.tensor as pt
 import pytest
 
-import pymc_birl.inference.sampling as sampling
 from pymc_birl import envs, q_star
 from pymc_birl.ops.q_star_op import QStar, QStarGrad
 
@@ -72,18 +71,6 @@ def test_registered_in_this_process():
 
     for op in (QStar, QStarGrad):
         assert numba_funcify.dispatch(op) is not numba_funcify.dispatch(object)
-
-
-def test_available_and_default_sampler():
-    avail = sampling.available_samplers()
-    assert avail[-1] == "pymc"
-    assert sampling.default_sampler() == avail[0]
-    assert sampling.default_sampler(n_states=10) in avail
-    # from PYMC_NUTS_MIN_STATES states on, PyMC's NUTS on the native numba Op
-    large = sampling.PYMC_NUTS_MIN_STATES
-    assert sampling.default_sampler(n_states=large - 1) == avail[0]
-    expected = "pymc" if importlib.util.find_spec("numba") else avail[0]
-    assert sampling.default_sampler(n_states=large) == expected
 
 
 def test_numba_state_is_per_thread_and_clearable():
@@ -168,50 +155,10 @@ def test_jax_invalid_inputs_give_nan():
     bad = np.zeros(9)
     bad[0] = np.nan
     assert np.all(np.isnan(np.asarray(f(bad, 0.9))))
-    assert np.all(np.isfinite(np.asarray(f(np.zeros(9), 0.9))))
+    # valid values after invalid ones: the independent planner's Q
+    from pymc_birl import planning as P
 
-
-@pytest.mark.slow
-def test_sample_helper_picks_a_sampler():
-    from pymc_birl import build_birl_model, simulate_demonstrations
-
-    mdp = envs.gridworld(3, 3, slip=0.1)
-    true = np.zeros(9)
-    true[-1] = 1.0
-    demos = simulate_demonstrations(mdp, true, beta=5.0, n_trajectories=5, horizon=5, rng=0)
-    model = build_birl_model(mdp, demos, beta=5.0, bellman="soft")
-    idata = sampling.sample(model, draws=30, tune=30, chains=1, progressbar=False)
-    assert idata.posterior["reward"].shape[-1] == 9
-
-
-def test_sample_helper_compiles_pymc_nuts_with_numba(monkeypatch):
-    """sampling.sample(nuts_sampler="pymc") asks PyMC for the numba backend, keeping a mode
-    the caller gave; the external samplers get no compile_kwargs."""
-    pytest.importorskip("numba")
-    import pymc as pm
-
-    from pymc_birl import build_birl_model, simulate_demonstrations
-
-    seen = []
-    import arviz as az
-
-    def fake_sample(**kwargs):
-        seen.append(kwargs)
-        return az.from_dict(
-            posterior={"reward": np.zeros((1, 1, 9))},
-            log_likelihood={"actions": np.zeros((1, 1, 3))},
-        )
-
-    monkeypatch.setattr(pm, "sample", fake_sample)
-    mdp = envs.gridworld(3, 3, slip=0.1)
-    demos = simulate_demonstrations(
-        mdp, np.eye(9)[-1], beta=5.0, n_trajectories=2, horizon=3, rng=0
+    y = np.linspace(-0.5, 0.5, 9)
+    np.testing.assert_allclose(
+        np.asarray(f(y, mdp.discount)), P.policy_iteration(mdp, y), rtol=1e-8, atol=1e-8
     )
-    model = build_birl_model(mdp, demos, beta=5.0)
-    sampling.sample(model, nuts_sampler="pymc")
-    assert seen[-1]["compile_kwargs"] == {"mode": "NUMBA"}
-    sampling.sample(model, nuts_sampler="pymc", compile_kwargs={"mode": "FAST_COMPILE"})
-    assert seen[-1]["compile_kwargs"] == {"mode": "FAST_COMPILE"}
-    sampling.sample(model, nuts_sampler="nutpie")
-    assert "compile_kwargs" not in seen[-1]
-    assert sampling.pymc_compile_kwargs({"mode": "JAX", "x": 1}) == {"mode": "JAX", "x": 1}

@@ -1,4 +1,7 @@
-"""10^5 states run, with memory linear in the number of transitions (slow)."""
+"""10^5 states run on the numba backend, with an exact Q* and gradient (slow).
+
+(It claimed memory linear in the number of transitions without measuring it; the claim is
+dropped: measuring it needs the peak RSS of several sizes, each a run at this scale.)"""
 
 import numpy as np
 import pytensor
