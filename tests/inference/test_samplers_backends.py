@@ -209,6 +209,7 @@ def test_numpyro_vectorized_matches_pymc(tiny_reference):
     assert_means_agree(idata, ref, "numpyro")
 
 
+@pytest.mark.slow
 def test_nutpie_matches_pymc(tiny_reference):
     pytest.importorskip("nutpie")
     model, ref = tiny_reference
