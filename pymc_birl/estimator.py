@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import arviz as az
 import numpy as np
@@ -32,6 +32,9 @@ from pymc_birl.inference.sampling import (
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.model.build import build_birl_model
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["BIRL", "FIT_METHODS"]
 
@@ -190,8 +193,30 @@ class BIRL:
         return self.idata
 
     # ------------------------------------------------------------------ using the fit
-    def sample_posterior_predictive(self, *, random_seed: RandomSeed = None, **kwargs: Any):
-        """Simulated expert actions at the demonstrated states, added to ``self.idata``."""
+    def sample_posterior_predictive(
+        self, *, random_seed: RandomSeed = None, **kwargs: Any
+    ) -> az.InferenceData:
+        """Simulated expert actions at the demonstrated states, added to ``self.idata``.
+
+        Parameters
+        ----------
+        random_seed : int, sequence of int, numpy.random.Generator or None
+            Seed for ``pm.sample_posterior_predictive``.
+        **kwargs
+            Forwarded to ``pm.sample_posterior_predictive`` (``progressbar`` defaults
+            to False here; ``var_names`` and ``extend_inferencedata`` are fixed).
+
+        Returns
+        -------
+        arviz.InferenceData
+            ``self.idata``, extended in place with a ``posterior_predictive`` group of the
+            simulated ``actions`` (one per demonstrated step, per draw).
+
+        Raises
+        ------
+        RuntimeError
+            If the estimator has not been fitted.
+        """
         idata = self._require_fit()
         with self.model:
             # var_names given explicitly: without it PyMC 5.28 appends the observed variable
@@ -206,18 +231,56 @@ class BIRL:
             )
         return idata
 
-    def summary(self, **kwargs: Any):
-        """``az.summary`` of the reward (and ``beta`` when it is inferred)."""
+    def summary(self, **kwargs: Any) -> pd.DataFrame | xr.Dataset:
+        """``az.summary`` of the reward (and ``beta`` when it is inferred).
+
+        Parameters
+        ----------
+        **kwargs
+            Forwarded to ``az.summary``; ``var_names`` defaults to ``reward`` and,
+            when it is in the posterior, ``beta``.
+
+        Returns
+        -------
+        pandas.DataFrame or xarray.Dataset
+            One row per scalar of the summarised variables (mean, sd, HDI, ESS, R-hat, ...);
+            an ``xarray.Dataset`` instead with ``fmt="xarray"``.
+
+        Raises
+        ------
+        RuntimeError
+            If the estimator has not been fitted.
+        """
         idata = self._require_fit()
         var_names = kwargs.pop("var_names", [v for v in ("reward", "beta") if v in idata.posterior])
         return az.summary(idata, var_names=var_names, **kwargs)
 
-    def policy(self, kind: str = "mean", **kwargs: Any):
+    def policy(self, kind: str = "mean", **kwargs: Any) -> xr.DataArray:
         """A policy from the posterior: ``"mean"``, ``"bayes"`` or ``"cvar"``.
 
         See :func:`pymc_birl.analysis.policy.mean_reward_policy`,
         :func:`~pymc_birl.analysis.policy.bayes_optimal_policy` and
         :func:`~pymc_birl.analysis.policy.cvar_policy` (which takes ``alpha`` and ``lam``).
+
+        Parameters
+        ----------
+        kind : {"mean", "bayes", "cvar"}
+            Which policy (default ``"mean"``): optimal for the posterior mean reward,
+            Bayes-optimal (maximising the posterior expected value), or risk-averse (CVaR).
+        **kwargs
+            Forwarded to the chosen function.
+
+        Returns
+        -------
+        xarray.DataArray
+            The policy, as the chosen function returns it (dims ``state``, ``action``).
+
+        Raises
+        ------
+        ValueError
+            If ``kind`` is not one of the three.
+        RuntimeError
+            If the estimator has not been fitted.
         """
         kinds = {
             "mean": "mean_reward_policy",

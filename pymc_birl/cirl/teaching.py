@@ -91,7 +91,18 @@ class TeachingWorld:
         return int(self.features.shape[1])
 
     def cell(self, s: int) -> tuple[int, int]:
-        """``(row, column)`` of state ``s``."""
+        """``(row, column)`` of state ``s``.
+
+        Parameters
+        ----------
+        s : int
+            A state: a cell index in row-major order, ``0 <= s < n_states``.
+
+        Returns
+        -------
+        tuple of int
+            ``(row, column)``, i.e. ``divmod(s, grid_size)``.
+        """
         return divmod(int(s), self.grid_size)
 
 
@@ -182,9 +193,22 @@ def maxent_statistics(
     steps from ``start`` (default ``world.start``): finite-horizon soft value iteration
     backwards, then a forward pass of the soft-optimal policy.
 
+    Parameters
+    ----------
+    world : TeachingWorld
+        The gridworld (from :func:`teaching_world`).
+    theta : array_like, shape (N_phi,)
+        The reward weights, ``R(s) = theta . phi(s)``; finite.
+    lam : float
+        ``lambda``, the rationality of the MaxEnt model (default 1; larger is closer to
+        optimal).
+    start : int, optional
+        The start cell (default ``world.start``, the middle cell).
+
     Returns
     -------
     log_z : float
+        ``log Z = log sum_tau exp(lam theta . phi(tau))`` over the ``5^T`` action sequences.
     expected_features : ndarray, shape (N_phi,)
         ``phi_theta = E[phi(tau)]``.
 
@@ -239,10 +263,24 @@ def optimal_trajectory(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The expert's (DBE) demonstration: an optimal trajectory for ``theta``.
 
+    Finite-horizon value iteration over ``world.horizon`` steps; ties between actions go to
+    the first action.
+
+    Parameters
+    ----------
+    world : TeachingWorld
+        The gridworld (from :func:`teaching_world`).
+    theta : array_like, shape (N_phi,)
+        The reward weights, ``R(s) = theta . phi(s)``; finite.
+    start : int, optional
+        The start cell (default ``world.start``, the middle cell).
+
     Returns
     -------
     states : ndarray of int, shape (T + 1,)
+        The visited cells, ``start`` first (``T = world.horizon``).
     feature_counts : ndarray, shape (N_phi,)
+        ``phi(tau)``, the features summed over the ``T`` cells entered (not the start).
     """
     th = _check_theta(world, theta)
     _, greedy = _hard_values(world, world.features @ th)
@@ -264,11 +302,27 @@ def enumerate_feature_counts(
     same feature counts so far are merged (they are interchangeable from then on), so the
     work is far below ``5^T``.
 
+    Parameters
+    ----------
+    world : TeachingWorld
+        The gridworld (from :func:`teaching_world`).
+    start : int, optional
+        The start cell (default ``world.start``, the middle cell).
+    max_paths : int
+        Limit on the number of distinct partial trajectories kept after any step (default
+        2,000,000); more raise ``ValueError``, which bounds the memory used.
+
     Returns
     -------
     feature_counts : ndarray, shape (M, N_phi)
         One row per distinct ``(end cell, phi(tau))``.
     end_states : ndarray of int, shape (M,)
+        The end cell of each row.
+
+    Raises
+    ------
+    ValueError
+        If more than ``max_paths`` distinct trajectories remain after a step.
     """
     s0 = world.start if start is None else int(start)
     states = np.array([s0])
@@ -381,7 +435,25 @@ def trajectory_kl(
 ) -> float:
     """``KL(P_theta || P_theta_hat)`` between MaxEnt trajectory distributions from the start.
 
-    ``= lam (theta - theta_hat) . phi_theta - log Z(theta) + log Z(theta_hat)``.
+    ``= lam (theta - theta_hat) . phi_theta - log Z(theta) + log Z(theta_hat)``, both
+    distributions over the ``world.horizon``-step action sequences from ``world.start``
+    (see :func:`maxent_statistics`).
+
+    Parameters
+    ----------
+    world : TeachingWorld
+        The gridworld (from :func:`teaching_world`).
+    theta : array_like, shape (N_phi,)
+        The true reward weights (the distribution the expectation is under).
+    theta_hat : array_like, shape (N_phi,)
+        The estimated reward weights.
+    lam : float
+        ``lambda``, the rationality of the MaxEnt model (default 1).
+
+    Returns
+    -------
+    float
+        The KL divergence in nats; clipped at 0 against rounding.
     """
     th = _check_theta(world, theta)
     th_hat = _check_theta(world, theta_hat, "theta_hat")
@@ -402,6 +474,23 @@ def deployment_regret(
     ``V*_theta(s) - V^{pi_hat}_theta(s)`` with ``pi_hat`` optimal (ties: the first action) for
     ``theta_hat``, over ``world.horizon`` steps, averaged over ``starts``: ``"all"`` (every cell
     equally likely, default) or an array of start cells. Never negative.
+
+    Parameters
+    ----------
+    world : TeachingWorld
+        The gridworld (from :func:`teaching_world`).
+    theta : array_like, shape (N_phi,)
+        The true reward weights, under which both policies are evaluated.
+    theta_hat : array_like, shape (N_phi,)
+        The robot's estimate, for which it plans.
+    starts : "all" or array_like of int
+        The start cells averaged over: ``"all"`` (every cell, default) or given cells.
+
+    Returns
+    -------
+    float
+        The mean regret over ``starts``, in units of the reward ``theta . phi`` summed over
+        the ``world.horizon`` steps.
     """
     th = _check_theta(world, theta)
     th_hat = _check_theta(world, theta_hat, "theta_hat")

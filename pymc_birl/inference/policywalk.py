@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pymc as pm
 import pytensor
@@ -60,6 +58,18 @@ class PolicyWalk(ArrayStepShared):
     r_max : float
         Half-width of the box; ``2 r_max / delta`` must be an integer.
     model : pm.Model, optional
+        The model (default: the one of the enclosing ``with`` block).
+    rng : numpy.random.Generator, int or None
+        Source of the proposals' and the acceptance tests' randomness (anything
+        ``np.random.default_rng`` accepts; ``pm.sample`` sets each chain's generator from its
+        ``random_seed``).
+    initial_point : dict, optional
+        Values of the model's value variables, by name (default ``model.initial_point()``):
+        the other variables' values the log density is compiled with, and the reward the
+        grid index starts from (snapped to the nearest cell inside the box).
+    compile_kwargs : dict, optional
+        Keyword arguments of the ``pytensor.function`` that compiles the log density, for
+        example ``{"mode": "NUMBA"}`` to select the numba backend.
 
     Notes
     -----
@@ -111,7 +121,7 @@ class PolicyWalk(ArrayStepShared):
         delta: float,
         r_max: float,
         model: pm.Model | None = None,
-        rng: Any = None,
+        rng: np.random.Generator | int | None = None,
         initial_point: dict | None = None,
         compile_kwargs: dict | None = None,
     ) -> None:
@@ -173,7 +183,18 @@ class PolicyWalk(ArrayStepShared):
 
     # ------------------------------------------------------------------ helpers
     def grid_values(self, index: np.ndarray) -> np.ndarray:
-        """Reward values at grid indices (cell centres)."""
+        """Reward values at grid indices (cell centres).
+
+        Parameters
+        ----------
+        index : ndarray of int
+            Cell indices, each in ``0 .. 2 r_max / delta - 1``; any shape.
+
+        Returns
+        -------
+        ndarray of float
+            ``-r_max + delta (index + 1/2)``, of ``index``'s shape.
+        """
         return -self.r_max + self.delta * (index + 0.5)
 
     def _value_of(self, index: np.ndarray) -> np.ndarray:

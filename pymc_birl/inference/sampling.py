@@ -104,7 +104,17 @@ RandomSeed = int | Sequence[int] | np.random.Generator | None
 
 
 def available_samplers() -> list[str]:
-    """NUTS samplers usable here, fastest first (``"pymc"`` is always available)."""
+    """NUTS samplers usable here, fastest first (``"pymc"`` is always available).
+
+    A sampler counts as usable when its packages are installed (``nutpie`` needs numba too;
+    ``numpyro`` and ``blackjax`` need jax); nothing is imported to find out.
+
+    Returns
+    -------
+    list of str
+        Names from ``"nutpie"``, ``"numpyro"``, ``"blackjax"``, ``"pymc"``, in that order,
+        ending with ``"pymc"``.
+    """
     out = []
     if find_spec("nutpie") is not None and find_spec("numba") is not None:
         out.append("nutpie")

@@ -24,19 +24,33 @@ from __future__ import annotations
 import numpy as np
 import pytensor.tensor as pt
 import scipy.sparse as sp
+from pytensor.tensor.variable import TensorVariable
 
 from pymc_birl.mdp.tabular import TabularMDP
 
 __all__ = ["expected_next_values", "soft_or_hard_values"]
 
 
-def expected_next_values(values, mdp: TabularMDP) -> pt.TensorVariable:
+def expected_next_values(values: TensorVariable, mdp: TabularMDP) -> pt.TensorVariable:
     """``(T_c V)(s, a)`` as an ``(S, A)`` tensor.
 
     For sparse MDPs a gather over the stored transitions rather than a ``pytensor.sparse``
     product, so that every backend (C, numba, JAX) compiles it: the transitions are padded
     to a fixed number per row (``(S*A) x k`` indices, ``k`` the largest row count), or, when
     a few long rows would make that padding wasteful, scatter-added row by row.
+
+    Parameters
+    ----------
+    values : TensorVariable, shape (S,)
+        A state-value function ``V``.
+    mdp : TabularMDP
+        The MDP whose continuation matrix ``T_c`` (``(S * A, S)``, dense or sparse) is used.
+
+    Returns
+    -------
+    TensorVariable, shape (S, A)
+        ``sum_s' T_c[(s, a), s'] V(s')``, the expected value of the next state (``T_c``'s
+        rows of terminal states are zero, so those states' entries are 0).
     """
     t = mdp.continuation_matrix
     n_sa = mdp.n_states * mdp.n_actions
@@ -61,8 +75,26 @@ def expected_next_values(values, mdp: TabularMDP) -> pt.TensorVariable:
     return flat.reshape((mdp.n_states, mdp.n_actions))
 
 
-def soft_or_hard_values(q, bellman: str, beta) -> pt.TensorVariable:
-    """``V(s)`` from ``Q(s, .)``: max (hard) or ``(1/beta) logsumexp(beta Q)`` (soft)."""
+def soft_or_hard_values(
+    q: TensorVariable, bellman: str, beta: float | TensorVariable
+) -> pt.TensorVariable:
+    """``V(s)`` from ``Q(s, .)``: max (hard) or ``(1/beta) logsumexp(beta Q)`` (soft).
+
+    Parameters
+    ----------
+    q : TensorVariable, shape (S, A)
+        Q-values.
+    bellman : {"hard", "soft"}
+        The Bellman operator: ``"hard"`` takes the max over actions; anything else is
+        treated as ``"soft"``.
+    beta : float or TensorVariable
+        Inverse temperature of the soft operator (positive; unused by the hard one).
+
+    Returns
+    -------
+    TensorVariable, shape (S,)
+        ``V(s)``.
+    """
     if bellman == "hard":
         return q.max(axis=1)
     return pt.logsumexp(beta * q, axis=1) / beta

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import functools
 import importlib.util
-from typing import Any, cast
+from typing import cast
 
 import numpy as np
 import pytensor.tensor as pt
 import scipy.sparse as sp
 from pytensor.graph.basic import Apply
 from pytensor.graph.op import Op
+from pytensor.tensor import TensorLike
 
 from pymc_birl.mdp.linalg import PolicyFactor, policy_matrix
 from pymc_birl.mdp.tabular import TabularMDP
@@ -35,6 +36,15 @@ class PolicyLogDet(Op):
 
     The value uses the LU factor (sparse for sparse MDPs). The gradient is
     ``d/d pi(s, a) = -gamma sum_s' (M^{-1})[s', s] T_c[(s, a), s']``, formed from ``M^{-1}``.
+
+    Use :func:`policy_logdet` rather than this class. The input is ``policy (S, A)``; the
+    output is a float64 scalar.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP, which fixes ``gamma`` (its discount) and ``P_pi`` (from its continuation
+        matrix ``T_c``, so terminal states' rows of ``P_pi`` are zero).
     """
 
     __props__ = ("mdp",)
@@ -42,7 +52,7 @@ class PolicyLogDet(Op):
     def __init__(self, mdp: TabularMDP) -> None:
         self.mdp = mdp
 
-    def make_node(self, *inputs: Any) -> Apply:
+    def make_node(self, *inputs: TensorLike) -> Apply:
         (policy_in,) = inputs
         policy = pt.as_tensor_variable(policy_in).astype("float64")
         return Apply(self, [policy], [pt.scalar(dtype="float64")])
@@ -67,12 +77,25 @@ class PolicyLogDet(Op):
 
 
 class PolicyLogDetGrad(Op):
+    """Gradient of :class:`PolicyLogDet` with respect to the policy.
+
+    The input is ``policy (S, A)``; the output, of the same shape, is
+    ``d log det(I - gamma P_pi) / d pi(s, a) = -gamma sum_s' (M^{-1})[s', s] T_c[(s, a), s']``
+    with ``M = I - gamma P_pi``. Without numba (or when the band is too wide) ``M^{-1}`` is
+    formed densely, which is refused above :data:`MAX_LOGDET_GRAD_STATES` states.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP, as for :class:`PolicyLogDet`.
+    """
+
     __props__ = ("mdp",)
 
     def __init__(self, mdp: TabularMDP) -> None:
         self.mdp = mdp
 
-    def make_node(self, *inputs: Any) -> Apply:
+    def make_node(self, *inputs: TensorLike) -> Apply:
         (policy_in,) = inputs
         policy = pt.as_tensor_variable(policy_in).astype("float64")
         return Apply(self, [policy], [policy.type()])
@@ -143,6 +166,20 @@ def _logdet(mdp: TabularMDP, policy: np.ndarray) -> float:
     return float(logdet)
 
 
-def policy_logdet(policy, mdp: TabularMDP) -> pt.TensorVariable:
-    """``log det(I - gamma P_pi)`` as a differentiable pytensor expression."""
+def policy_logdet(policy: TensorLike, mdp: TabularMDP) -> pt.TensorVariable:
+    """``log det(I - gamma P_pi)`` as a differentiable pytensor expression.
+
+    Parameters
+    ----------
+    policy : TensorLike, shape (S, A)
+        A policy ``pi`` (rows are action probabilities), cast to float64.
+    mdp : TabularMDP
+        The MDP: ``gamma`` is its discount and ``P_pi[s, s'] = sum_a pi(s, a) T_c[(s, a), s']``
+        with ``T_c`` its continuation matrix.
+
+    Returns
+    -------
+    TensorVariable
+        A float64 scalar, differentiable with respect to ``policy``.
+    """
     return cast(pt.TensorVariable, PolicyLogDet(mdp)(policy))

@@ -152,6 +152,23 @@ class QStar(Op):
     ``(S, A)`` (one-hot greedy for the hard operator, Boltzmann for the soft one), which
     is not: the gradient Op takes it as an input, so that the gradient never needs to find
     the forward solution in a cache.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP: its sizes, and its continuation matrix ``T_c`` unless the dynamics are an
+        input.
+    bellman : {"hard", "soft"}
+        The Bellman operator (default ``"hard"``): max over actions (hard) or
+        ``(1/beta) logsumexp(beta Q)`` (soft, which adds the ``beta`` input).
+    dynamic_transitions : bool
+        Whether the transitions are an input ``(S, A, S)`` rather than the MDP's own
+        (default False).
+
+    Raises
+    ------
+    ValueError
+        If ``bellman`` is neither ``"hard"`` nor ``"soft"``.
     """
 
     __props__ = ("mdp", "bellman", "dynamic_transitions")
@@ -166,7 +183,7 @@ class QStar(Op):
         self.dynamic_transitions = bool(dynamic_transitions)
 
     # ------------------------------------------------------------------ graph
-    def make_node(self, *inputs_in: Any) -> Apply:
+    def make_node(self, *inputs_in: TensorLike) -> Apply:
         reward, discount, *extra = inputs_in
         inputs = [
             pt.as_tensor_variable(reward).astype("float64"),
@@ -261,6 +278,15 @@ class QStarGrad(Op):
 
     Inputs are the forward inputs, then the forward's outputs ``Q`` and ``policy``, then the
     cotangent of ``Q``; outputs are the cotangents of the forward inputs.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The forward :class:`QStar`'s MDP.
+    bellman : {"hard", "soft"}
+        The forward :class:`QStar`'s Bellman operator.
+    dynamic_transitions : bool
+        Whether the forward :class:`QStar` takes the transitions ``(S, A, S)`` as an input.
     """
 
     __props__ = ("mdp", "bellman", "dynamic_transitions")
@@ -270,7 +296,7 @@ class QStarGrad(Op):
         self.bellman = bellman
         self.dynamic_transitions = bool(dynamic_transitions)
 
-    def make_node(self, *inputs_in: Any) -> Apply:
+    def make_node(self, *inputs_in: TensorLike) -> Apply:
         inputs = [pt.as_tensor_variable(x).astype("float64") for x in inputs_in]
         # outputs mirror the differentiable inputs (all but Q, the policy and Q's cotangent)
         outputs = [x.type() for x in inputs[:-3]]

@@ -11,13 +11,14 @@ implicit-function vector-Jacobian product.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
 from pymc_birl.mdp.linalg import (
     MAX_LOW_RANK_ROWS,
     LowRankUpdatedFactor,
+    Matrix,
     PolicyFactor,
     policy_matrix,
     policy_matrix_of_actions,
@@ -187,13 +188,22 @@ class BellmanSolution:
         The greedy (hard: one-hot, first maximiser) or Boltzmann (soft) policy of ``q``.
     n_iter : int
         Policy-iteration / Newton iterations used.
+    t_cont : ndarray or scipy sparse matrix, shape (S * A, S)
+        The continuation matrix the equation was solved with (kept, by identity, so that a
+        later warm-started solve can tell whether its factor still applies).
+    discount : float
+        The discount ``gamma`` the equation was solved with.
+    base_actions : ndarray of int, shape (S,), optional
+        Hard operator: the deterministic policy whose fresh factorisation the solution's
+        factor is, or a low-rank update of (None if there is none); a warm-started solve
+        updates that factor in the rows where its policy differs from these actions.
     """
 
     q: np.ndarray
     v: np.ndarray
     policy: np.ndarray
     n_iter: int
-    t_cont: Any = field(repr=False)
+    t_cont: Matrix = field(repr=False)
     discount: float = field(repr=False)
     _factor: PolicyFactor | LowRankUpdatedFactor | None = field(default=None, repr=False)
     base_actions: np.ndarray | None = field(default=None, repr=False)
@@ -212,12 +222,12 @@ def _one_hot(actions: np.ndarray, n_a: int) -> np.ndarray:
     return out
 
 
-def _next_values(t_cont: Any, v: np.ndarray, n_s: int, n_a: int) -> np.ndarray:
+def _next_values(t_cont: Matrix, v: np.ndarray, n_s: int, n_a: int) -> np.ndarray:
     return np.asarray(t_cont @ v).reshape(n_s, n_a)
 
 
 def hard_policy_iteration(
-    t_cont: Any,
+    t_cont: Matrix,
     discount: float,
     reward: np.ndarray,
     *,
@@ -303,7 +313,7 @@ def hard_policy_iteration(
 
 
 def soft_newton_iteration(
-    t_cont: Any,
+    t_cont: Matrix,
     discount: float,
     reward: np.ndarray,
     beta: float,
@@ -379,7 +389,7 @@ def soft_newton_iteration(
 
 
 def solve_bellman(
-    t_cont: Any,
+    t_cont: Matrix,
     discount: float,
     reward: np.ndarray,
     *,
@@ -450,7 +460,7 @@ def solve_bellman(
 def implicit_vjp(
     sol: BellmanSolution,
     g_q: np.ndarray,
-    t_cont: Any,
+    t_cont: Matrix,
     discount: float,
     beta: float,
     bellman: str,
@@ -459,6 +469,33 @@ def implicit_vjp(
 
     Returns ``(lambda, g_discount, g_beta)``: ``lambda`` (S, A), the adjoint of the
     fixed-point equation, is the reward's cotangent and also gives the transitions'.
+    ``lambda = g + E_pi^T y`` with ``(I - gamma P_pi)^T y = gamma T_c^T g``: one transposed
+    solve with the solution's factor.
+
+    Parameters
+    ----------
+    sol : BellmanSolution
+        The forward solution (its ``v``, ``policy`` and factor are used).
+    g_q : ndarray, shape (S, A)
+        The cotangent of ``Q``.
+    t_cont : ndarray or scipy sparse matrix, shape (S * A, S)
+        The continuation matrix the forward was solved with.
+    discount : float
+        The discount ``gamma`` the forward was solved with.
+    beta : float
+        The soft operator's inverse temperature (unused by the hard one).
+    bellman : {"hard", "soft"}
+        The operator the forward solved.
+
+    Returns
+    -------
+    lam : ndarray, shape (S, A)
+        The cotangent of the reward, ``lambda``.
+    g_discount : float
+        The cotangent of the discount, ``lambda . (T_c V)``.
+    g_beta : float
+        The cotangent of ``beta``, ``gamma lambda . T_c (-H(pi) / beta^2)`` with ``H`` the
+        policy's entropy per state; 0.0 for the hard operator.
     """
     n_s, n_a = g_q.shape
     g = np.asarray(g_q, dtype=float)

@@ -94,6 +94,9 @@ class WarmStartToken:
 
     Attributes
     ----------
+    parts : Mapping of str to object
+        Each registered backend's saved state, by backend name (what its ``save`` returned;
+        opaque, for its ``restore``).
     policies : tuple of ndarray
         The policies the next solves would start from, one per Op state held (for
         diagnostics and tests; for the soft operator, the Boltzmann policy of the values).

@@ -403,7 +403,19 @@ warm_start.register_backend("numba", _NumbaWarmStart(), _saved_policies)
 
 
 def solver_stats() -> dict[str, dict[str, float]]:
-    """Counters of the numba solver, summed over threads, per Op (for benchmarks)."""
+    """Counters of the numba solver, summed over threads, per Op (for benchmarks).
+
+    Returns
+    -------
+    dict of str to dict of str to float
+        One entry per Op compiled in this process, keyed ``"{bellman}:{S}x{A}:{op_id}"``.
+        Each maps ``"factorizations"`` (LU or ILU factorisations), ``"patches"`` (factors
+        patched in the rows where a deterministic policy changed), ``"solves"`` (linear
+        solves), ``"krylov_iterations"`` (GMRES iterations), ``"forward_calls"``,
+        ``"gradient_calls"`` and ``"gradient_matched"`` (gradient calls that found their
+        forward solution) to counts since the Op's state was created, summed over the
+        threads that ran it, and ``"threads"`` to the number of those threads.
+    """
     names = {
         "factorizations": K.M_N_FACTOR,
         "patches": K.M_N_PATCH,
