@@ -45,7 +45,7 @@ def _timed(mdp, bellman: str, *, dense: bool, repeat: int, number: int, seed: in
         with numba_backend._LOCK:
             numba_backend._SPECS.clear()
         r = pt.vector("r")
-        f = pytensor.function([r], q_star(r, mdp, bellman=bellman, beta=BETA), mode="NUMBA")
+        f = pytensor.function([r], q_star(mdp, r, bellman=bellman, beta=BETA), mode="NUMBA")
         numba_backend.clear_cache()
         rng = np.random.default_rng(seed)
         x = rng.normal(scale=0.3, size=mdp.n_states)

@@ -278,7 +278,7 @@ def build_birl_model(
                     pt.as_tensor_variable(features), reward_var, axes=[[-1], [0]]
                 )
             q = q_star(
-                reward_var, mdp, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0
+                mdp, reward_var, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0
             )
         if "q_values" in deterministics:
             pm.Deterministic("q_values", q, dims=("state", "action"))
@@ -316,7 +316,7 @@ def _value_parametrized_q(mdp, reward_kind, prior, prior_scale, bellman, beta_va
     gamma = mdp.discount
     if reward_kind == "state":
         values = pm.Flat("value", dims="state")
-        nxt = gamma * expected_next_values(values, mdp)
+        nxt = gamma * expected_next_values(mdp, values)
         if bellman == "soft":
             reward_t = values - pt.logsumexp(beta_var * nxt, axis=1) / beta_var
             policy = pt.special.softmax(beta_var * nxt, axis=1)
@@ -328,12 +328,12 @@ def _value_parametrized_q(mdp, reward_kind, prior, prior_scale, bellman, beta_va
     else:
         q = pm.Flat("value", dims=("state", "action"))
         v = soft_or_hard_values(q, bellman, beta_var)
-        reward_t = q - gamma * expected_next_values(v, mdp)
+        reward_t = q - gamma * expected_next_values(mdp, v)
         policy = (
             pt.special.softmax(beta_var * q, axis=1) if bellman == "soft" else _greedy_one_hot(q)
         )
         dims = ("state", "action")
     reward_t = pm.Deterministic("reward", reward_t, dims=dims)
     pm.Potential("reward_prior", pm.logp(_prior_dist(prior, prior_scale), reward_t).sum())
-    pm.Potential("log_jacobian", policy_logdet(policy, mdp))
+    pm.Potential("log_jacobian", policy_logdet(mdp, policy))
     return q

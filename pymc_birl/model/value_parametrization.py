@@ -26,12 +26,13 @@ import pytensor.tensor as pt
 import scipy.sparse as sp
 from pytensor.tensor.variable import TensorVariable
 
+from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.tabular import TabularMDP
 
 __all__ = ["expected_next_values", "soft_or_hard_values"]
 
 
-def expected_next_values(values: TensorVariable, mdp: TabularMDP) -> pt.TensorVariable:
+def expected_next_values(mdp: TabularMDP, values: TensorVariable) -> pt.TensorVariable:
     """``(T_c V)(s, a)`` as an ``(S, A)`` tensor.
 
     For sparse MDPs a gather over the stored transitions rather than a ``pytensor.sparse``
@@ -41,10 +42,11 @@ def expected_next_values(values: TensorVariable, mdp: TabularMDP) -> pt.TensorVa
 
     Parameters
     ----------
-    values : TensorVariable, shape (S,)
-        A state-value function ``V``.
     mdp : TabularMDP
         The MDP whose continuation matrix ``T_c`` (``(S * A, S)``, dense or sparse) is used.
+    values : TensorVariable, shape (S,)
+        A state-value function ``V``. (The old order ``expected_next_values(values, mdp)``
+        still works, with a ``FutureWarning``.)
 
     Returns
     -------
@@ -52,6 +54,7 @@ def expected_next_values(values: TensorVariable, mdp: TabularMDP) -> pt.TensorVa
         ``sum_s' T_c[(s, a), s'] V(s')``, the expected value of the next state (``T_c``'s
         rows of terminal states are zero, so those states' entries are 0).
     """
+    mdp, values = mdp_first("expected_next_values", mdp, values, "values")
     t = mdp.continuation_matrix
     n_sa = mdp.n_states * mdp.n_actions
     if not sp.issparse(t):

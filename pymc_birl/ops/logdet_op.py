@@ -19,6 +19,7 @@ from pytensor.graph.basic import Apply
 from pytensor.graph.op import Op
 from pytensor.tensor import TensorLike
 
+from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.linalg import PolicyFactor, policy_matrix
 from pymc_birl.mdp.tabular import TabularMDP
 
@@ -166,20 +167,22 @@ def _logdet(mdp: TabularMDP, policy: np.ndarray) -> float:
     return float(logdet)
 
 
-def policy_logdet(policy: TensorLike, mdp: TabularMDP) -> pt.TensorVariable:
+def policy_logdet(mdp: TabularMDP, policy: TensorLike) -> pt.TensorVariable:
     """``log det(I - gamma P_pi)`` as a differentiable pytensor expression.
 
     Parameters
     ----------
-    policy : TensorLike, shape (S, A)
-        A policy ``pi`` (rows are action probabilities), cast to float64.
     mdp : TabularMDP
         The MDP: ``gamma`` is its discount and ``P_pi[s, s'] = sum_a pi(s, a) T_c[(s, a), s']``
         with ``T_c`` its continuation matrix.
+    policy : TensorLike, shape (S, A)
+        A policy ``pi`` (rows are action probabilities), cast to float64. (The old order
+        ``policy_logdet(policy, mdp)`` still works, with a ``FutureWarning``.)
 
     Returns
     -------
     TensorVariable
         A float64 scalar, differentiable with respect to ``policy``.
     """
+    mdp, policy = mdp_first("policy_logdet", mdp, policy, "policy")
     return cast(pt.TensorVariable, PolicyLogDet(mdp)(policy))

@@ -31,6 +31,7 @@ from pytensor.graph.op import Op
 from pytensor.tensor import TensorLike
 from pytensor.tensor.variable import TensorVariable
 
+from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.linalg import LowRankUpdatedFactor, PolicyFactor, policy_matrix_of_actions
 from pymc_birl.mdp.planning import soft_values
 from pymc_birl.mdp.tabular import TabularMDP
@@ -358,8 +359,8 @@ def continuation_matrix(mdp: TabularMDP, transitions: np.ndarray | None) -> Any:
 
 
 def q_star(
-    reward: TensorLike,
     mdp: TabularMDP,
+    reward: TensorLike,
     *,
     bellman: Bellman = "hard",
     beta: TensorLike = 1.0,
@@ -370,11 +371,12 @@ def q_star(
 
     Parameters
     ----------
-    reward : tensor_like of shape (S,) or (S, A)
-        A state reward (paid for every action) or a state-action reward. Feature rewards are
-        ordinary pytensor: ``pt.dot(feature_matrix, weights)``.
     mdp : TabularMDP
         The dynamics (dense or sparse) and terminal states.
+    reward : tensor_like of shape (S,) or (S, A)
+        A state reward (paid for every action) or a state-action reward. Feature rewards are
+        ordinary pytensor: ``pt.dot(feature_matrix, weights)``. (The old order
+        ``q_star(reward, mdp)`` still works, with a ``FutureWarning``.)
     bellman : {"hard", "soft"}
         ``"hard"``: the Bellman optimality equation, ``V = max_a Q``. ``"soft"``: the MaxEnt
         Bellman equation, ``V = (1 / beta) logsumexp(beta Q)``, smooth in the reward (NUTS
@@ -420,7 +422,7 @@ def q_star(
     >>> from pymc_birl.mdp.planning import policy_iteration
     >>> mdp = envs.chain(3)
     >>> r = pt.vector("r")
-    >>> q = q_star(r, mdp)
+    >>> q = q_star(mdp, r)
     >>> value = q.eval({r: np.array([0.0, 0.0, 1.0])})
     >>> bool(np.allclose(value, policy_iteration(mdp, [0.0, 0.0, 1.0])))
     True
@@ -428,8 +430,7 @@ def q_star(
     >>> g.eval({r: np.array([0.0, 0.0, 1.0])}).shape
     (3,)
     """
-    if not isinstance(mdp, TabularMDP):
-        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+    mdp, reward = mdp_first("q_star", mdp, reward, "reward")
     if bellman not in ("hard", "soft"):
         raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
     n_s, n_a = mdp.n_states, mdp.n_actions

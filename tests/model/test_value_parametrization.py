@@ -14,7 +14,7 @@ def test_logdet_value_and_gradient(sparse, rng):
     n = 250 if sparse else 12  # sparse LU path above 200 states
     mdp = envs.random_mdp(n, 3, 3, rng=rng, sparse=sparse, discount=0.9)
     pi = pt.matrix("pi")
-    out = policy_logdet(pi, mdp)
+    out = policy_logdet(mdp, pi)
     f = pytensor.function([pi], out)
     x = rng.dirichlet(np.ones(3), size=n)
     t = mdp.transition_matrix

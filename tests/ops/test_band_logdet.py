@@ -60,7 +60,7 @@ def test_ops_use_the_band_and_the_scipy_path_agrees(rng, monkeypatch):
     mdp = envs.gridworld(5, 5, slip=0.1, discount=0.9)
     policy = rng.dirichlet(np.ones(4), size=25)
     pi = pt.matrix("pi")
-    out = VP.policy_logdet(pi, mdp)
+    out = VP.policy_logdet(mdp, pi)
     fn = pytensor.function([pi], [out, pt.grad(out, pi)])
     assert VP._band_plan(mdp) is not None
     banded = fn(policy)

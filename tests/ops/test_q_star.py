@@ -44,7 +44,7 @@ def _away_from_ties(rng, mdp, shape):
 def test_forward_matches_planner(sparse, bellman, rng):
     mdp = _mdp(sparse)
     r = pt.matrix("r")
-    f = pytensor.function([r], q_star(r, mdp, bellman=bellman, beta=2.0))
+    f = pytensor.function([r], q_star(mdp, r, bellman=bellman, beta=2.0))
     for _ in range(3):  # repeated calls exercise the warm start
         reward = rng.normal(size=(10, 3))
         got = f(reward)
@@ -64,7 +64,7 @@ def test_reward_gradient_central_differences(sparse, bellman, kind, rng):
     shape = (10,) if kind == "state" else (10, 3)
     r = pt.vector("r") if kind == "state" else pt.matrix("r")
     w = rng.normal(size=(10, 3))
-    loss = (q_star(r, mdp, bellman=bellman, beta=1.5) * w).sum()
+    loss = (q_star(mdp, r, bellman=bellman, beta=1.5) * w).sum()
     f = pytensor.function([r], loss)
     g = pytensor.function([r], pt.grad(loss, r))
     x = _away_from_ties(rng, mdp, shape)
@@ -77,7 +77,7 @@ def test_verify_grad(bellman, rng):
     mdp = _mdp(False, n=6)
     x = _away_from_ties(rng, mdp, (6, 3))
     pytensor.gradient.verify_grad(
-        lambda r: q_star(r, mdp, bellman=bellman, beta=1.0),
+        lambda r: q_star(mdp, r, bellman=bellman, beta=1.0),
         [x],
         rng=rng,
         abs_tol=1e-5,
@@ -92,7 +92,7 @@ def test_discount_and_beta_gradients(sparse, bellman, rng):
     reward = _away_from_ties(rng, mdp, (10, 3))
     w = rng.normal(size=(10, 3))
     gamma, beta = pt.scalar("gamma"), pt.scalar("beta")
-    loss = (q_star(reward, mdp, bellman=bellman, beta=beta, discount=gamma) * w).sum()
+    loss = (q_star(mdp, reward, bellman=bellman, beta=beta, discount=gamma) * w).sum()
     inputs = [gamma, beta] if bellman == "soft" else [gamma]
     f = pytensor.function(inputs, loss, on_unused_input="ignore")
     g = pytensor.function(inputs, pt.grad(loss, inputs), on_unused_input="ignore")
@@ -112,7 +112,7 @@ def test_dense_transition_gradient(bellman, rng):
     reward = _away_from_ties(rng, mdp, (5, 3))
     w = rng.normal(size=(5, 3))
     t = pt.tensor3("t")
-    loss = (q_star(reward, mdp, bellman=bellman, beta=1.3, transition_matrix=t) * w).sum()
+    loss = (q_star(mdp, reward, bellman=bellman, beta=1.3, transition_matrix=t) * w).sum()
     f = pytensor.function([t], loss)
     g = pytensor.function([t], pt.grad(loss, t))
     t0 = rng.dirichlet(np.ones(5), size=(5, 3))
@@ -121,7 +121,7 @@ def test_dense_transition_gradient(bellman, rng):
     # and the forward equals the planner on that T
     ref_mdp = TabularMDP(t0, 0.9, terminal_states=[4])
     q_fn = pytensor.function(
-        [t], q_star(reward, mdp, bellman=bellman, beta=1.3, transition_matrix=t)
+        [t], q_star(mdp, reward, bellman=bellman, beta=1.3, transition_matrix=t)
     )
     ref = (
         P.policy_iteration(ref_mdp, reward)
@@ -134,7 +134,7 @@ def test_dense_transition_gradient(bellman, rng):
 def test_infer_shape_leaves_no_solver_in_shape_graph():
     mdp = _mdp(True)
     r = pt.vector("r")
-    q = q_star(r, mdp)
+    q = q_star(mdp, r)
     shape_fn = pytensor.function([r], q.shape, on_unused_input="ignore")
     ops = {type(node.op) for node in shape_fn.maker.fgraph.apply_nodes}
     assert QStar not in ops
@@ -149,7 +149,7 @@ def test_different_mdps_are_not_merged():
     a = envs.chain(4, slip=0.1)
     b = envs.chain(4, slip=0.3)
     r = pt.vector("r")
-    f = pytensor.function([r], [q_star(r, a), q_star(r, b)])
+    f = pytensor.function([r], [q_star(a, r), q_star(b, r)])
     qa, qb = f(np.array([0.0, 0, 0, 1]))
     assert not np.allclose(qa, qb)
     assert QStar(a) == QStar(envs.chain(4, slip=0.1))
@@ -160,7 +160,7 @@ def test_gradient_after_the_cache_was_cleared(rng):
     # a gradient evaluated in a fresh thread-cache still matches finite differences
     mdp = _mdp(True)
     r = pt.matrix("r")
-    loss = q_star(r, mdp).sum()
+    loss = q_star(mdp, r).sum()
     g = pytensor.function([r], pt.grad(loss, r))
     f = pytensor.function([r], loss)
     x = _away_from_ties(rng, mdp, (10, 3))
@@ -172,24 +172,24 @@ def test_gradient_after_the_cache_was_cleared(rng):
 def test_non_finite_reward_gives_nan_not_an_exception():
     mdp = envs.chain(3)
     r = pt.vector("r")
-    out = q_star(r, mdp).eval({r: np.array([0.0, np.inf, 1.0])})
+    out = q_star(mdp, r).eval({r: np.array([0.0, np.inf, 1.0])})
     assert np.isnan(out).all()
 
 
 def test_bad_inputs():
     mdp = envs.chain(3)
     with pytest.raises(ValueError, match=r"reward must have shape \(3,\) or \(3, 2\)"):
-        q_star(np.zeros(4), mdp)
+        q_star(mdp, np.zeros(4))
     with pytest.raises(ValueError, match="reward must have shape"):
-        q_star(np.zeros((3, 2, 1)), mdp)
+        q_star(mdp, np.zeros((3, 2, 1)))
     with pytest.raises(TypeError, match="mdp must be a TabularMDP"):
-        q_star(np.zeros(3), np.eye(3))
+        q_star(np.eye(3), np.zeros(3))
     with pytest.raises(ValueError, match="bellman must be"):
-        q_star(np.zeros(3), mdp, bellman="max")
+        q_star(mdp, np.zeros(3), bellman="max")
     with pytest.raises(ValueError, match="beta must be positive"):
-        q_star(np.zeros(3), mdp, bellman="soft", beta=-1.0)
+        q_star(mdp, np.zeros(3), bellman="soft", beta=-1.0)
     with pytest.raises(ValueError, match="discount must lie in"):
-        q_star(np.zeros(3), mdp, discount=1.2)
+        q_star(mdp, np.zeros(3), discount=1.2)
 
 
 def test_sparse_large_mdp_runs():
@@ -198,7 +198,7 @@ def test_sparse_large_mdp_runs():
     r = pt.vector("r")
     reward = np.zeros(900)
     reward[-1] = 1.0
-    q = q_star(r, mdp).eval({r: reward})
+    q = q_star(mdp, r).eval({r: reward})
     np.testing.assert_allclose(q, P.value_iteration(mdp, reward), atol=1e-8)
 
 
@@ -206,9 +206,17 @@ def test_warm_started_low_rank_path_stays_exact(rng):
     # 900 sparse states: successive nearby rewards take the low-rank-update path
     mdp = envs.gridworld(30, 30, discount=0.9)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp))
+    f = pytensor.function([r], q_star(mdp, r))
     reward = rng.normal(scale=0.3, size=900)
     for _ in range(4):
         reward = reward + rng.normal(scale=0.02, size=900)
         q = f(reward)
         assert P.bellman_residual(mdp, reward, q) < 1e-10
+
+
+def test_old_argument_order_warns_and_gives_the_same_q():
+    mdp = envs.chain(3)
+    r = np.array([0.0, 0.0, 1.0])
+    with pytest.warns(FutureWarning, match=r"call q_star\(mdp, reward"):
+        old = q_star(r, mdp).eval()
+    np.testing.assert_allclose(old, q_star(mdp, r).eval())

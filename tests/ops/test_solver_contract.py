@@ -88,7 +88,7 @@ def test_c_solver_reads_the_config(config, rng):
     mdp = envs.random_mdp(9, 3, 3, rng=21, sparse=False, discount=0.9)
     r1, _r2, _q1, _q2 = _two_policies(mdp, rng)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp))
+    f = pytensor.function([r], q_star(mdp, r))
     W.clear_warm_start()
     f(r1)
     assert W.last_solver_stats().iterations >= 2  # a cold solve needs rounds
@@ -105,11 +105,11 @@ def test_numba_reads_the_config_when_an_op_is_first_compiled(config, rng):
 
     r = pt.vector("r")
     before = envs.random_mdp(9, 3, 3, rng=22, sparse=False, discount=0.9)
-    f_before = pytensor.function([r], q_star(r, before), mode="NUMBA")
+    f_before = pytensor.function([r], q_star(before, r), mode="NUMBA")
     config(max_policy_iter=1, numba_dense_max_states=5)
     # an MDP that no earlier test compiled, so its Op is compiled under the new config
     after = envs.random_mdp(9, 3, 3, rng=23, sparse=False, discount=0.9)
-    f_after = pytensor.function([r], q_star(r, after), mode="NUMBA")
+    f_after = pytensor.function([r], q_star(after, r), mode="NUMBA")
     W.clear_warm_start()
     x = _two_policies(after, rng)[0]
     with pytest.raises(ConvergenceError):
@@ -131,10 +131,10 @@ def test_jax_reads_the_config_when_a_graph_is_compiled(config, rng):
     x = _two_policies(mdp, rng)[0]
     r = pt.vector("r")
     exact = P.policy_iteration(mdp, x)
-    f = pytensor.function([r], q_star(r, mdp), mode="JAX")
+    f = pytensor.function([r], q_star(mdp, r), mode="JAX")
     np.testing.assert_allclose(np.asarray(f(x)), exact, atol=1e-10)
     config(max_policy_iter=1)
-    g = pytensor.function([r], q_star(r, mdp), mode="JAX")
+    g = pytensor.function([r], q_star(mdp, r), mode="JAX")
     # one evaluation of the reward's greedy policy: not the optimum (jitted code cannot
     # raise a ConvergenceError)
     assert np.abs(np.asarray(g(x)) - exact).max() > 1e-6
@@ -146,7 +146,7 @@ def test_warm_start_tokens_restore_the_saved_policy(mode, rng):
     mdp = envs.random_mdp(9, 3, 3, rng=25, sparse=False, discount=0.9)
     r1, r2, q1, q2 = _two_policies(mdp, rng)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp), mode=mode)
+    f = pytensor.function([r], q_star(mdp, r), mode=mode)
     W.clear_warm_start()
     assert W.last_solver_stats() is None
     f(r1)
@@ -194,7 +194,7 @@ def test_warm_starts_and_statistics_are_per_thread(mode, rng):
     mdp = envs.random_mdp(9, 3, 3, rng=26, sparse=False, discount=0.9)
     r1, r2, _q1, q2 = _two_policies(mdp, rng)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp), mode=mode)
+    f = pytensor.function([r], q_star(mdp, r), mode=mode)
     W.clear_warm_start()
     f(r1)
     seen = {}
@@ -218,7 +218,7 @@ def test_soft_statistics(mode, rng):
     mdp = envs.random_mdp(9, 3, 3, rng=27, sparse=False, discount=0.9)
     x = rng.normal(size=mdp.n_states)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp, bellman="soft", beta=2.0), mode=mode)
+    f = pytensor.function([r], q_star(mdp, r, bellman="soft", beta=2.0), mode=mode)
     W.clear_warm_start()
     q = f(x)
     stats = W.last_solver_stats()
@@ -234,7 +234,7 @@ def test_jax_side_of_the_protocol_is_a_no_op(rng):
     mdp = envs.random_mdp(9, 3, 3, rng=28, sparse=False, discount=0.9)
     x = rng.normal(size=mdp.n_states)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp), mode="JAX")
+    f = pytensor.function([r], q_star(mdp, r), mode="JAX")
     W.clear_warm_start()
     np.testing.assert_allclose(np.asarray(f(x)), P.policy_iteration(mdp, x), atol=1e-10)
     assert W.last_solver_stats() is None
@@ -249,7 +249,7 @@ def test_clear_cache_is_the_protocols_clear():
     assert clear_cache is backends.clear_cache
     mdp = envs.chain(4)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp))
+    f = pytensor.function([r], q_star(mdp, r))
     f(np.arange(4.0))
     assert W.last_solver_stats() is not None
     clear_cache()
@@ -283,7 +283,7 @@ def test_q_star_op_outputs_q_and_its_policy(mode, rng):
     mdp = envs.random_mdp(9, 3, 3, rng=29, sparse=False, discount=0.9)
     x = rng.normal(size=(mdp.n_states, mdp.n_actions))
     r = pt.matrix("r")
-    q = q_star(r, mdp)
+    q = q_star(mdp, r)
     node = q.owner
     assert isinstance(node.op, QStar) and len(node.outputs) == 2 and q is node.outputs[0]
     f = pytensor.function([r], node.outputs, mode=mode)
@@ -291,7 +291,7 @@ def test_q_star_op_outputs_q_and_its_policy(mode, rng):
     ref = P.policy_iteration(mdp, x)
     np.testing.assert_allclose(got_q, ref, atol=1e-10)
     np.testing.assert_array_equal(got_pi, _one_hot(_greedy(ref), mdp.n_actions))
-    qs = q_star(r, mdp, bellman="soft", beta=1.5)
+    qs = q_star(mdp, r, bellman="soft", beta=1.5)
     f = pytensor.function([r], qs.owner.outputs, mode=mode)
     got_q, got_pi = (np.asarray(v) for v in f(x))
     pi = np.exp(1.5 * (got_q - got_q.max(axis=1, keepdims=True)))
@@ -309,7 +309,7 @@ def test_gradient_starts_from_the_policy_it_is_given_not_a_cache(mode, rng):
     mdp = envs.random_mdp(9, 3, 3, rng=30, sparse=False, discount=0.9)
     r1, r2, _q1, _q2 = _two_policies(mdp, rng)
     r = pt.vector("r")
-    node = q_star(r, mdp).owner
+    node = q_star(mdp, r).owner
     fwd = pytensor.function([r], node.outputs, mode=mode)
     grad = _grad_at(mdp, mode)
     g = rng.normal(size=(mdp.n_states, mdp.n_actions))
@@ -338,7 +338,7 @@ def test_soft_gradient_matches_central_differences_after_the_state_moved(mode, r
     x, y = rng.normal(size=(2, mdp.n_states))
     w = rng.normal(size=(mdp.n_states, mdp.n_actions))
     r = pt.vector("r")
-    q = q_star(r, mdp, bellman="soft", beta=1.5)
+    q = q_star(mdp, r, bellman="soft", beta=1.5)
     loss = (q * w).sum()
     f = pytensor.function([r], loss, mode=mode)
     fg = pytensor.function([r], pt.grad(loss, r), mode=mode)
@@ -362,8 +362,8 @@ def test_invalid_runtime_values_follow_one_rule(mode):
     jitted JAX code."""
     mdp = envs.gridworld(3, 3, slip=0.1)
     r, gamma, beta = pt.vector("r"), pt.scalar("gamma"), pt.scalar("beta")
-    f_hard = pytensor.function([r, gamma], q_star(r, mdp, discount=gamma), mode=mode)
-    f_soft = pytensor.function([r, beta], q_star(r, mdp, bellman="soft", beta=beta), mode=mode)
+    f_hard = pytensor.function([r, gamma], q_star(mdp, r, discount=gamma), mode=mode)
+    f_soft = pytensor.function([r, beta], q_star(mdp, r, bellman="soft", beta=beta), mode=mode)
     x = np.zeros(mdp.n_states)
     bad = x.copy()
     bad[0] = np.inf
@@ -395,9 +395,9 @@ def test_invalid_runtime_values_follow_one_rule(mode):
     )
     # constants are refused when the graph is built, on every backend
     with pytest.raises(ValueError, match="discount"):
-        q_star(r, mdp, discount=1.0)
+        q_star(mdp, r, discount=1.0)
     with pytest.raises(ValueError, match="beta"):
-        q_star(r, mdp, bellman="soft", beta=0.0)
+        q_star(mdp, r, bellman="soft", beta=0.0)
 
 
 def test_the_c_backends_former_warm_start_functions_still_work():
@@ -405,7 +405,7 @@ def test_the_c_backends_former_warm_start_functions_still_work():
 
     mdp = envs.chain(4)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp))
+    f = pytensor.function([r], q_star(mdp, r))
     q_star_op.clear_cache()
     assert q_star_op.last_solution() is None
     f(np.arange(4.0))

@@ -22,7 +22,7 @@ def test_warm_hard_calls_patch_the_factor_where_actions_flipped(rng):
     mdp = envs.gridworld(100, 100, slip=0.1, discount=0.95)  # 10^4 states: ILU + GMRES
     assert mdp.n_states > solver_config().numba_dense_max_states
     r = pt.vector("r")
-    q = q_star(r, mdp)
+    q = q_star(mdp, r)
     w = rng.normal(size=(mdp.n_states, mdp.n_actions))
     f = pytensor.function([r], [q, pt.grad((q * w).sum(), r)], mode="NUMBA")
     x = rng.normal(scale=0.3, size=mdp.n_states)
@@ -256,7 +256,7 @@ def test_warm_soft_calls_stay_exact_with_loose_newton_steps(rng):
     assert mdp.n_states > solver_config().numba_dense_max_states_soft
     beta = 5.0
     r = pt.vector("r")
-    q = q_star(r, mdp, bellman="soft", beta=beta)
+    q = q_star(mdp, r, bellman="soft", beta=beta)
     w = rng.normal(size=(mdp.n_states, mdp.n_actions))
     f = pytensor.function([r], [q, pt.grad((q * w).sum(), r)], mode="NUMBA")
     x = rng.normal(scale=0.3, size=mdp.n_states)
@@ -286,7 +286,7 @@ def test_the_solver_is_dense_up_to_each_operators_threshold(rng, side, bellman, 
     limit = numba_backend._dense_max_states(bellman)
     assert (mdp.n_states <= limit) == dense  # the cases straddle the thresholds
     r = pt.vector("r")
-    q = q_star(r, mdp, bellman=bellman, beta=5.0)
+    q = q_star(mdp, r, bellman=bellman, beta=5.0)
     f = pytensor.function([r], q, mode="NUMBA")
     numba_backend.clear_cache()
     x = rng.normal(scale=0.3, size=mdp.n_states)
@@ -357,7 +357,7 @@ def test_the_next_forward_starts_from_the_gradients_product_with_t(rng, bellman,
     mdp = envs.gridworld(side, side, slip=0.1, discount=0.95)
     beta = 5.0
     r = pt.vector("r")
-    q = q_star(r, mdp, bellman=bellman, beta=beta)
+    q = q_star(mdp, r, bellman=bellman, beta=beta)
     w = rng.normal(size=(mdp.n_states, mdp.n_actions))
     with_grad = pytensor.function([r], [q, pt.grad((q * w).sum(), r)], mode="NUMBA")
     forward_only = pytensor.function([r], q, mode="NUMBA")

@@ -68,7 +68,7 @@ def _graph(mdp, bellman, kind, dynamic, rng):
     if dynamic:
         t = pt.tensor3("t")
         inputs.append(t)
-    q = q_star(r, mdp, bellman=bellman, beta=beta, discount=gamma, transition_matrix=t)
+    q = q_star(mdp, r, bellman=bellman, beta=beta, discount=gamma, transition_matrix=t)
     w = rng.normal(size=(n_s, n_a))
     loss = (q * w).sum()
     grads = pt.grad(loss, inputs)

@@ -81,7 +81,7 @@ def test_numba_state_is_per_thread_and_clearable():
 
     mdp = envs.gridworld(12, 12, slip=0.1, discount=0.95)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp), mode="NUMBA")
+    f = pytensor.function([r], q_star(mdp, r), mode="NUMBA")
     x = np.random.default_rng(0).normal(size=mdp.n_states)
     numba_backend.clear_cache()
     ref = f(x)
@@ -116,7 +116,7 @@ def test_numba_state_lookup_pins_each_threads_python_state_once(monkeypatch):
     monkeypatch.setattr(numba_backend.ctypes, "pythonapi", FakeApi)
     mdp = envs.gridworld(3, 3, slip=0.1)
     r = pt.vector("r")
-    f = pytensor.function([r], q_star(r, mdp), mode="NUMBA")
+    f = pytensor.function([r], q_star(mdp, r), mode="NUMBA")
 
     def three_calls():
         for _ in range(3):
@@ -133,8 +133,8 @@ def test_numba_invalid_inputs():
     pytest.importorskip("numba")
     mdp = envs.gridworld(3, 3, slip=0.1)
     r, g, b = pt.vector("r"), pt.scalar("g"), pt.scalar("b")
-    f_hard = pytensor.function([r, g], q_star(r, mdp, discount=g), mode="NUMBA")
-    f_soft = pytensor.function([r, b], q_star(r, mdp, bellman="soft", beta=b), mode="NUMBA")
+    f_hard = pytensor.function([r, g], q_star(mdp, r, discount=g), mode="NUMBA")
+    f_soft = pytensor.function([r, b], q_star(mdp, r, bellman="soft", beta=b), mode="NUMBA")
     x = np.zeros(9)
     with pytest.raises(ValueError, match="discount"):
         f_hard(x, 1.0)
@@ -150,7 +150,7 @@ def test_jax_invalid_inputs_give_nan():
     pytest.importorskip("jax")
     mdp = envs.gridworld(3, 3, slip=0.1)
     r, g = pt.vector("r"), pt.scalar("g")
-    f = pytensor.function([r, g], q_star(r, mdp, discount=g), mode="JAX")
+    f = pytensor.function([r, g], q_star(mdp, r, discount=g), mode="JAX")
     assert np.all(np.isnan(np.asarray(f(np.zeros(9), 1.0))))
     bad = np.zeros(9)
     bad[0] = np.nan

@@ -18,7 +18,7 @@ def test_numba_runs_1e5_states(bellman):
     pytest.importorskip("numba")
     mdp = envs.gridworld(316, 316, slip=0.1, discount=0.95)  # 99,856 states, sparse
     r = pt.vector("r")
-    q = q_star(r, mdp, bellman=bellman, beta=5.0)
+    q = q_star(mdp, r, bellman=bellman, beta=5.0)
     w = np.random.default_rng(0).normal(size=(mdp.n_states, mdp.n_actions))
     loss = (q * w).sum()
     f = pytensor.function([r], [q, pt.grad(loss, r)], mode="NUMBA")

@@ -68,7 +68,7 @@ def test_logdet_gradient_matches_central_differences(mode):
     rng = np.random.default_rng(2)
     mdp = envs.random_mdp(7, 3, 3, rng=rng, sparse=True, discount=0.9)
     pi = pt.matrix("pi")
-    out = policy_logdet(pi, mdp)
+    out = policy_logdet(mdp, pi)
     f = pytensor.function([pi], [out, pt.grad(out, pi)], mode=mode)
     x = rng.dirichlet(np.ones(3), size=7)
     value, grad = f(x)
@@ -105,7 +105,7 @@ def test_expected_next_values_matches_scipy(which, mode):
     else:
         mdp = envs.gridworld(4, 4, slip=0.1, discount=0.9, sparse=which == "padded")
     v = pt.vector("v")
-    out = expected_next_values(v, mdp)
+    out = expected_next_values(mdp, v)
     w = np.random.default_rng(4).normal(size=(mdp.n_states, mdp.n_actions))
     f = pytensor.function([v], [out, pt.grad((out * w).sum(), v)], mode=mode)
     x = np.random.default_rng(5).normal(size=mdp.n_states)
