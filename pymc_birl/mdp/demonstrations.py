@@ -15,7 +15,14 @@ from pymc_birl.mdp.planning import (
     reward_matrix,
     soft_policy_iteration,
 )
-from pymc_birl.mdp.tabular import TabularMDP
+from pymc_birl.mdp.tabular import (
+    TabularMDP,
+    _check_choice,
+    _check_int,
+    _check_mdp,
+    _check_real,
+    _make_rng,
+)
 
 __all__ = ["Demonstrations", "simulate_demonstrations"]
 
@@ -35,7 +42,12 @@ def _int_array(values: ArrayLike, name: str) -> np.ndarray:
     if arr.ndim != 1:
         raise ValueError(f"{name} must be a flat (1-D) array, got shape {arr.shape}")
     if arr.size and not np.issubdtype(arr.dtype, np.integer):
-        if np.issubdtype(arr.dtype, np.floating) and np.all(arr == np.round(arr)):
+        # integer-valued floats are indices too; inf and nan are not (inf == round(inf))
+        if (
+            np.issubdtype(arr.dtype, np.floating)
+            and np.all(np.isfinite(arr))
+            and np.all(arr == np.round(arr))
+        ):
             arr = arr.astype(np.int64)
         else:
             raise TypeError(f"{name} must contain integer indices, got dtype {arr.dtype}")
@@ -104,11 +116,16 @@ class Demonstrations:
         Demonstrations
             One trajectory.
         """
-        pair_list = list(pairs)
-        arr = np.asarray(pair_list, dtype=np.int64).reshape(len(pair_list), -1)
-        if arr.size and arr.shape[1] != 2:
+        try:
+            pair_list = [tuple(pair) for pair in pairs]
+        except TypeError:
+            raise TypeError("from_pairs expects an iterable of (state, action) pairs") from None
+        if any(len(pair) != 2 for pair in pair_list):
             raise ValueError("from_pairs expects (state, action) pairs")
-        return cls(arr[:, 0] if arr.size else [], arr[:, 1] if arr.size else [])
+        if not pair_list:
+            return cls([], [])
+        states, actions = zip(*pair_list, strict=True)
+        return cls(np.asarray(states), np.asarray(actions))
 
     @classmethod
     def from_trajectories(cls, trajectories: Iterable[Iterable[Sequence[int]]]) -> Demonstrations:
@@ -127,15 +144,18 @@ class Demonstrations:
         states, actions, ids = [], [], []
         for k, traj in enumerate(trajectories):
             for pair in traj:
-                s, a = pair
-                states.append(int(s))
-                actions.append(int(a))
+                pair = tuple(pair)
+                if len(pair) != 2:
+                    raise ValueError(
+                        f"from_trajectories: trajectory {k} has a step {pair!r} that is not a "
+                        "(state, action) pair"
+                    )
+                states.append(pair[0])
+                actions.append(pair[1])
                 ids.append(k)
-        return cls(
-            np.asarray(states, dtype=np.int64),
-            np.asarray(actions, dtype=np.int64),
-            np.asarray(ids, dtype=np.int64),
-        )
+        if not states:
+            return cls([], [])
+        return cls(np.asarray(states), np.asarray(actions), np.asarray(ids, dtype=np.int64))
 
     @classmethod
     def from_imitation(cls, trajectories: Iterable[_ImitationTrajectory]) -> Demonstrations:
@@ -343,12 +363,14 @@ def simulate_demonstrations(
     >>> demos.n_trajectories
     2
     """
-    gen = np.random.default_rng(rng)
-    beta = float(beta)
+    _check_mdp(mdp)
+    beta = _check_real(beta, "beta")
     if not beta >= 0:
         raise ValueError(f"beta must be non-negative (or inf), got {beta}")
-    if int(n_trajectories) < 1 or int(horizon) < 1:
-        raise ValueError("n_trajectories and horizon must be positive integers")
+    n_trajectories = _check_int(n_trajectories, "n_trajectories", minimum=1)
+    horizon = _check_int(horizon, "horizon", minimum=1)
+    _check_choice(bellman, "bellman", ("hard", "soft"))
+    gen = _make_rng(rng)
     r = reward_matrix(mdp, reward)
     if bellman == "soft":
         if not np.isfinite(beta) or beta == 0:
@@ -367,9 +389,9 @@ def simulate_demonstrations(
     n_a = mdp.n_actions
     init_cdf = np.cumsum(mdp.initial_state_dist)
     states, actions, ids = [], [], []
-    for k in range(int(n_trajectories)):
+    for k in range(n_trajectories):
         s = min(int(np.searchsorted(init_cdf, gen.random(), side="right")), mdp.n_states - 1)
-        for _ in range(int(horizon)):
+        for _ in range(horizon):
             if terminal[s]:
                 break
             a = min(int(np.searchsorted(policy_cdf[s], gen.random(), side="right")), n_a - 1)

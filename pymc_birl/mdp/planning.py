@@ -22,7 +22,16 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pymc_birl.mdp.linalg import Matrix, PolicyFactor, policy_matrix, policy_matrix_of_actions
-from pymc_birl.mdp.tabular import TabularMDP
+from pymc_birl.mdp.tabular import (
+    TabularMDP,
+    _check_bool,
+    _check_choice,
+    _check_int,
+    _check_mdp,
+    _check_positive,
+    _check_real,
+    _real_array,
+)
 
 if TYPE_CHECKING:  # only for the hints: the MDP layer does not need xarray
     from xarray import DataArray
@@ -70,13 +79,16 @@ def reward_from_features(mdp: TabularMDP, weights: ArrayLike) -> np.ndarray:
     ndarray, shape (S, A)
         The reward; a state-feature reward is repeated over the actions.
     """
+    _check_mdp(mdp)
     if mdp.feature_matrix is None:
         raise ValueError("reward_from_features: the MDP has no feature_matrix")
-    w = np.asarray(weights, dtype=float)
+    w = _real_array(weights, "weights")
     if w.shape != (mdp.n_features,):
         raise ValueError(
             f"weights must have shape ({mdp.n_features},) to match feature_matrix, got {w.shape}"
         )
+    if not np.all(np.isfinite(w)):
+        raise ValueError("weights contains non-finite values")
     r = mdp.feature_matrix @ w
     if r.ndim == 1:
         r = np.repeat(r[:, None], mdp.n_actions, axis=1)
@@ -101,7 +113,8 @@ def reward_matrix(mdp: TabularMDP, reward: ArrayLike) -> np.ndarray:
     ndarray of shape (S, A)
         A new array (the input is never returned itself).
     """
-    r = np.asarray(reward, dtype=float)
+    _check_mdp(mdp)
+    r = _real_array(reward, "reward")
     n_s, n_a = mdp.n_states, mdp.n_actions
     if r.ndim == 1 and r.shape[0] == n_s:
         out = np.repeat(r[:, None], n_a, axis=1)
@@ -165,7 +178,7 @@ def boltzmann_policy(q: ArrayLike, beta: float) -> np.ndarray:
     qa = np.asarray(q, dtype=float)
     if qa.ndim != 2:
         raise ValueError(f"q must have shape (S, A), got {qa.shape}")
-    beta = float(beta)
+    beta = _check_real(beta, "beta")
     if beta < 0 or np.isnan(beta):
         raise ValueError(f"beta must be non-negative, got {beta}")
     if np.isinf(beta):
@@ -224,6 +237,7 @@ def as_policy_matrix(
     >>> as_policy_matrix(envs.chain(2), [1, 0]).tolist()
     [[0.0, 1.0], [1.0, 0.0]]
     """
+    _check_mdp(mdp)
     n_s, n_a = mdp.n_states, mdp.n_actions
     dims = getattr(policy, "dims", None)
     if dims is not None and set(dims) == {"state", "action"}:
@@ -263,7 +277,7 @@ def _next_values(t_cont: Matrix, v: np.ndarray, n_s: int, n_a: int) -> np.ndarra
 
 
 def _check_q_init(q_init: ArrayLike, shape: tuple[int, ...]) -> np.ndarray:
-    q = np.asarray(q_init, dtype=float)
+    q = _real_array(q_init, "q_init")
     if q.shape != shape:
         raise ValueError(f"q_init must have shape {shape}, got {q.shape}")
     if not np.all(np.isfinite(q)):
@@ -305,9 +319,8 @@ def improved_actions(
 
 # ---------------------------------------------------------------------- public planners
 def _check_bellman(bellman: str, beta: float) -> float:
-    if bellman not in ("hard", "soft"):
-        raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
-    beta = float(beta)
+    _check_choice(bellman, "bellman", ("hard", "soft"))
+    beta = _check_real(beta, "beta")
     if bellman == "soft" and not (beta > 0 and np.isfinite(beta)):
         raise ValueError(f"beta must be a positive finite number for bellman='soft', got {beta}")
     return beta
@@ -359,11 +372,11 @@ def value_iteration(
     True
     """
     beta = _check_bellman(bellman, beta)
+    tol = _check_positive(tol, "tol")
+    max_iter = _check_int(max_iter, "max_iter", minimum=1)
     r = reward_matrix(mdp, reward)
     n_s, n_a = r.shape
-    q = np.zeros_like(r) if q_init is None else np.array(q_init, dtype=float)
-    if q.shape != r.shape:
-        raise ValueError(f"q_init must have shape {r.shape}, got {q.shape}")
+    q = np.zeros_like(r) if q_init is None else np.array(_check_q_init(q_init, r.shape))
     t_cont, gamma = mdp.continuation_matrix, mdp.discount
     # ||Q_{k+1} - Q*|| <= gamma / (1 - gamma) ||Q_{k+1} - Q_k|| (contraction), so this stop
     # bounds the distance to the fixed point by tol; the floor keeps huge Q (|Q| ~ 1e5) from
@@ -452,6 +465,8 @@ def policy_iteration(
     policy : ndarray (S,), only if ``return_policy``
         The optimal deterministic policy.
     """
+    max_iter = _check_int(max_iter, "max_iter", minimum=1)
+    return_policy = _check_bool(return_policy, "return_policy")
     r = reward_matrix(mdp, reward)
     n_s, n_a = r.shape
     t_cont, gamma = mdp.continuation_matrix, mdp.discount
@@ -506,6 +521,8 @@ def soft_policy_iteration(
         The soft Q-values.
     """
     beta = _check_bellman("soft", beta)
+    tol = _check_positive(tol, "tol")
+    max_iter = _check_int(max_iter, "max_iter", minimum=1)
     r = reward_matrix(mdp, reward)
     n_s, n_a = r.shape
     t_cont, gamma = mdp.continuation_matrix, mdp.discount
@@ -590,10 +607,12 @@ def state_occupancy(
     mu = (
         mdp.initial_state_dist
         if initial_state_dist is None
-        else np.asarray(initial_state_dist, dtype=float)
+        else _real_array(initial_state_dist, "initial_state_dist")
     )
     if mu.shape != (mdp.n_states,):
         raise ValueError(f"initial_state_dist must have shape ({mdp.n_states},), got {mu.shape}")
+    if not np.all(np.isfinite(mu)):
+        raise ValueError("initial_state_dist contains non-finite values")
     factor = PolicyFactor(policy_matrix(mdp.continuation_matrix, pi), mdp.discount)
     return factor.solve(mu, transpose=True)
 
@@ -654,7 +673,9 @@ def bellman_residual(
     """
     beta = _check_bellman(bellman, beta)
     r = reward_matrix(mdp, reward)
-    qa = np.asarray(q, dtype=float)
+    qa = _real_array(q, "q")
+    if qa.shape != r.shape:
+        raise ValueError(f"q must have shape {r.shape}, got {qa.shape}")
     v = qa.max(axis=1) if bellman == "hard" else soft_values(qa, beta)
     target = r + mdp.discount * mdp.expected_next(v)
     return float(np.abs(qa - target).max())

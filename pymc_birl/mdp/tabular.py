@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import operator
 from collections.abc import Callable, Hashable, Sequence
 from typing import Any
 
@@ -92,10 +93,7 @@ class TabularMDP:
         self._n_actions = n_actions
         self._is_sparse = is_sparse
 
-        try:
-            discount = float(discount)
-        except (TypeError, ValueError):
-            raise TypeError(f"discount must be a float in [0, 1), got {discount!r}") from None
+        discount = _check_real(discount, "discount")
         if not (0.0 <= discount < 1.0):
             raise ValueError(f"discount must lie in [0, 1), got {discount}")
         self._discount = discount
@@ -274,7 +272,10 @@ class TabularMDP:
         ndarray, shape (S, A)
             The expected value of the next state (zero at terminal states).
         """
-        return np.asarray(self._t_cont @ values).reshape(self._n_states, self._n_actions)
+        v = np.asarray(values)
+        if v.shape != (self._n_states,):
+            raise ValueError(f"values must have shape ({self._n_states},), got {v.shape}")
+        return np.asarray(self._t_cont @ v).reshape(self._n_states, self._n_actions)
 
     def policy_transitions(
         self, policy: ArrayLike, *, continuation: bool = True
@@ -294,12 +295,26 @@ class TabularMDP:
         ndarray or scipy.sparse.csr_matrix, shape (S, S)
             ``P_pi``, sparse when the MDP is.
         """
-        t2d = self._t_cont if continuation else self._t2d
+        t2d = self._t_cont if _check_bool(continuation, "continuation") else self._t2d
         n_s, n_a = self._n_states, self._n_actions
         policy = np.asarray(policy)
         if policy.ndim == 1:
+            if policy.shape != (n_s,):
+                raise ValueError(
+                    f"policy: a deterministic policy must be ({n_s},) actions, got shape "
+                    f"{policy.shape}"
+                )
+            if policy.dtype.kind not in "iu":
+                raise TypeError(f"policy: actions must be integers, got dtype {policy.dtype}")
+            if policy.min() < 0 or policy.max() >= n_a:
+                raise ValueError(f"policy: actions must lie in [0, {n_a})")
             rows = np.arange(n_s) * n_a + policy.astype(np.int64)
             return t2d[rows]
+        if policy.shape != (n_s, n_a):
+            raise ValueError(
+                f"policy must have shape ({n_s},) integer actions or ({n_s}, {n_a}) "
+                f"probabilities; got {policy.shape}"
+            )
         weights = sp.csr_matrix(
             (policy.ravel(), np.arange(n_s * n_a), np.arange(0, n_s * n_a + 1, n_a)),
             shape=(n_s, n_s * n_a),
@@ -435,6 +450,98 @@ def _coord_value(value: Any) -> Any:
     return value
 
 
+# ---------------------------------------------------------------------- argument checks
+# Shared by every module of the mdp layer (planning, demonstrations, envs): an option of the
+# wrong kind fails at once with its name, instead of being truncated (``int(2.7)``), read as
+# true (``bool("no")``) or ignored (an unknown ``bellman``).
+def _check_int(value: Any, name: str, *, minimum: int | None = None) -> int:
+    """``value`` as an int: Python and numpy integers only (not bool, float or str)."""
+    if isinstance(value, bool | np.bool_) or (
+        isinstance(value, np.ndarray) and (value.ndim != 0 or value.dtype.kind not in "iu")
+    ):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    try:
+        out = operator.index(value)
+    except TypeError:
+        raise TypeError(
+            f"{name} must be an integer, got {value!r} of type {type(value).__name__}"
+        ) from None
+    if minimum is not None and out < minimum:
+        raise ValueError(f"{name} must be at least {minimum}, got {out}")
+    return out
+
+
+def _check_real(value: Any, name: str) -> float:
+    """``value`` as a float: a real number (not bool, str, complex or an array of size > 1)."""
+    if (
+        isinstance(value, bool | np.bool_ | str | bytes)
+        or np.iscomplexobj(value)
+        or (isinstance(value, np.ndarray) and (value.ndim != 0 or value.dtype.kind not in "iuf"))
+    ):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"{name} must be a real number, got {value!r} of type {type(value).__name__}"
+        ) from None
+
+
+def _check_positive(value: Any, name: str) -> float:
+    """A positive finite float (tolerances)."""
+    out = _check_real(value, name)
+    if not (out > 0 and np.isfinite(out)):
+        raise ValueError(f"{name} must be a positive finite number, got {out}")
+    return out
+
+
+def _check_bool(value: Any, name: str) -> bool:
+    """``True`` or ``False`` (also numpy's), never a truthy string or number."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def _check_choice(value: Any, name: str, allowed: Sequence[str]) -> str:
+    """One of the strings ``allowed``."""
+    choices = " or ".join(repr(a) for a in allowed)
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be {choices}, got {value!r}")
+    if value not in allowed:
+        raise ValueError(f"{name} must be {choices}, got {value!r}")
+    return value
+
+
+def _real_array(values: Any, name: str) -> np.ndarray:
+    """``values`` as a float array; complex, string and other non-numeric input is refused."""
+    arr = np.asarray(values)
+    if np.iscomplexobj(arr):
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.dtype.kind not in "biuf":
+        try:
+            arr = arr.astype(float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}") from None
+    return np.asarray(arr, dtype=float)
+
+
+def _make_rng(rng: Any) -> np.random.Generator:
+    """``np.random.default_rng(rng)``, with the argument named when it is not a seed."""
+    if isinstance(rng, bool | np.bool_ | float | str):
+        raise TypeError(f"rng must be a numpy Generator, an int seed or None, got {rng!r}")
+    try:
+        return np.random.default_rng(rng)
+    except (TypeError, ValueError) as err:
+        raise TypeError(
+            f"rng must be a numpy Generator, an int seed or None, got {rng!r} ({err})"
+        ) from None
+
+
+def _check_mdp(mdp: Any) -> None:
+    if not isinstance(mdp, TabularMDP):
+        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+
+
 # ---------------------------------------------------------------------- validation helpers
 def _check_transitions(t: Any) -> tuple[Any, int, int, bool]:
     if sp.issparse(t):
@@ -557,9 +664,15 @@ def _check_features(features: Any, n_states: int, n_actions: int) -> np.ndarray 
 def _check_labels(labels: Any, n: int, name: str) -> tuple[Any, ...] | None:
     if labels is None:
         return None
+    if isinstance(labels, str | bytes):
+        raise TypeError(f"{name} must be a sequence of labels, not a string: {labels!r}")
     labels = tuple(tuple(v) if isinstance(v, list) else v for v in labels)
     if len(labels) != n:
         raise ValueError(f"{name} must have {n} entries, got {len(labels)}")
-    if len(set(labels)) != n:
+    try:
+        distinct = len(set(labels))
+    except TypeError:
+        raise TypeError(f"{name} must be hashable (strings, numbers, tuples)") from None
+    if distinct != n:
         raise ValueError(f"{name} must be unique")
     return labels

@@ -92,3 +92,73 @@ def test_simulation_is_reproducible():
     a = simulate_demonstrations(mdp, np.arange(9.0), beta=2, n_trajectories=5, horizon=5, rng=3)
     b = simulate_demonstrations(mdp, np.arange(9.0), beta=2, n_trajectories=5, horizon=5, rng=3)
     assert a == b
+
+
+# issue #22, item 3: options outside their allowed set fail early, naming the argument
+def test_simulate_rejects_unknown_bellman():
+    mdp = envs.chain(3)
+    with pytest.raises(ValueError, match="bellman must be .hard. or .soft."):
+        simulate_demonstrations(
+            mdp, np.arange(3.0), beta=2.0, n_trajectories=2, horizon=3, bellman="bogus"
+        )
+    with pytest.raises(TypeError, match="bellman must be .hard. or .soft."):
+        simulate_demonstrations(
+            mdp, np.arange(3.0), beta=2.0, n_trajectories=2, horizon=3, bellman=None
+        )
+
+
+@pytest.mark.parametrize("name", ["n_trajectories", "horizon"])
+@pytest.mark.parametrize(
+    ("value", "error"),
+    [
+        (2.5, TypeError),
+        (2.0, TypeError),
+        (True, TypeError),
+        ("3", TypeError),
+        (0, ValueError),
+        (-1, ValueError),
+        (np.array([2]), TypeError),
+    ],
+)
+def test_simulate_rejects_non_integer_counts(name, value, error):
+    options = {"beta": 2.0, "n_trajectories": 2, "horizon": 3, name: value}
+    with pytest.raises(error, match=name):
+        simulate_demonstrations(envs.chain(3), np.arange(3.0), **options)
+
+
+def test_simulate_accepts_numpy_integers_and_rejects_bad_beta_and_rng():
+    mdp = envs.chain(3)
+    demos = simulate_demonstrations(
+        mdp,
+        np.arange(3.0),
+        beta=np.float32(2.0),
+        n_trajectories=np.int64(2),
+        horizon=np.int32(3),
+        rng=0,
+    )
+    assert demos.n_trajectories == 2
+    with pytest.raises(TypeError, match="beta"):
+        simulate_demonstrations(mdp, np.arange(3.0), beta="2", n_trajectories=2, horizon=3)
+    with pytest.raises(TypeError, match="rng"):
+        simulate_demonstrations(
+            mdp, np.arange(3.0), beta=2.0, n_trajectories=2, horizon=3, rng=True
+        )
+    with pytest.raises(TypeError, match="rng"):
+        simulate_demonstrations(mdp, np.arange(3.0), beta=2.0, n_trajectories=2, horizon=3, rng=2.5)
+    with pytest.raises(TypeError, match="mdp must be a TabularMDP"):
+        simulate_demonstrations("mdp", np.arange(3.0), beta=2.0, n_trajectories=2, horizon=3)
+
+
+def test_demonstration_constructors_reject_silent_truncation():
+    with pytest.raises(TypeError, match="states"):
+        Demonstrations.from_pairs([(0.5, 1), (1, 0)])
+    with pytest.raises(TypeError, match="actions"):
+        Demonstrations.from_trajectories([[(0, 1.5)]])
+    with pytest.raises(TypeError, match="states"):
+        Demonstrations([np.inf, 1.0], [0, 0])
+    with pytest.raises(TypeError, match="states"):
+        Demonstrations([True, False], [0, 0])
+    with pytest.raises(ValueError, match="from_pairs"):
+        Demonstrations.from_pairs([(0, 1, 2)])
+    # integer-valued floats and numpy integers stay accepted
+    assert Demonstrations.from_pairs([(np.int64(0), 1.0)]) == Demonstrations([0], [1])

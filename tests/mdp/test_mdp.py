@@ -161,3 +161,31 @@ def test_policy_transitions_dense_sparse(rng):
     np.testing.assert_allclose(
         mdp_s.policy_transitions(acts).toarray(), mdp_d.policy_transitions(acts)
     )
+
+
+@pytest.mark.parametrize(
+    ("discount", "error"),
+    [("0.9", TypeError), (False, TypeError), (np.array([0.5]), TypeError), (0.5j, TypeError)],
+)
+def test_discount_rejects_non_real_scalars(discount, error):
+    with pytest.raises(error, match="discount"):
+        TabularMDP(_two_state(), discount)
+
+
+def test_policy_transitions_rejects_float_actions():
+    mdp = TabularMDP(_two_state(), 0.9)
+    with pytest.raises(TypeError, match="policy"):
+        mdp.policy_transitions(np.array([0.7, 1.2]))
+    with pytest.raises(ValueError, match="policy"):
+        mdp.policy_transitions(np.array([0, 2]))
+    with pytest.raises(ValueError, match="policy"):
+        mdp.policy_transitions(np.ones((3, 2)) / 2)
+    with pytest.raises(TypeError, match="continuation"):
+        mdp.policy_transitions(np.array([0, 1]), continuation="no")
+    with pytest.raises(ValueError, match="values"):
+        mdp.expected_next(np.ones(3))
+
+
+def test_labels_must_be_hashable():
+    with pytest.raises(TypeError, match="state_labels"):
+        TabularMDP(_two_state(), 0.9, state_labels=[{0}, {1}])

@@ -182,3 +182,36 @@ def test_boltzmann_and_greedy_policy():
 def test_bad_bellman_argument():
     with pytest.raises(ValueError, match="bellman must be 'hard' or 'soft'"):
         P.value_iteration(envs.chain(3), np.zeros(3), bellman="max")
+
+
+# issue #22, item 3: every planner's options are checked before any work
+@pytest.mark.parametrize(
+    ("planner", "kwargs", "error", "name"),
+    [
+        (P.value_iteration, {"bellman": "bogus"}, ValueError, "bellman"),
+        (P.value_iteration, {"bellman": 1}, TypeError, "bellman"),
+        (P.value_iteration, {"beta": "2"}, TypeError, "beta"),
+        (P.value_iteration, {"max_iter": 10.0}, TypeError, "max_iter"),
+        (P.value_iteration, {"max_iter": True}, TypeError, "max_iter"),
+        (P.policy_iteration, {"max_iter": 2.5}, TypeError, "max_iter"),
+        (P.policy_iteration, {"return_policy": "no"}, TypeError, "return_policy"),
+        (P.soft_policy_iteration, {"max_iter": 3.0}, TypeError, "max_iter"),
+        (P.soft_policy_iteration, {"beta": True}, TypeError, "beta"),
+        (P.bellman_residual, {"bellman": "bogus"}, ValueError, "bellman"),
+    ],
+)
+def test_planners_reject_bad_options(planner, kwargs, error, name):
+    mdp = envs.chain(3)
+    args = (
+        (mdp, np.zeros(3))
+        if planner is not P.bellman_residual
+        else (mdp, np.zeros(3), np.zeros((3, 2)))
+    )
+    with pytest.raises(error, match=name):
+        planner(*args, **kwargs)
+
+
+def test_planners_accept_numpy_integer_options():
+    q = P.value_iteration(envs.chain(3), np.arange(3.0), max_iter=np.int64(10_000))
+    q2 = P.policy_iteration(envs.chain(3), np.arange(3.0), max_iter=np.int32(50))
+    np.testing.assert_allclose(q, q2, atol=1e-8)

@@ -7,7 +7,7 @@ from collections.abc import Iterable, Sequence
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
-from pymc_birl.mdp.tabular import TabularMDP
+from pymc_birl.mdp.tabular import TabularMDP, _check_bool, _check_int, _check_real
 
 __all__ = ["GRID_ACTIONS", "gridworld"]
 
@@ -70,15 +70,16 @@ def gridworld(
     >>> mdp.n_states, mdp.state_labels[:2]
     (5, [(0, 0), (0, 2)])
     """
-    n_rows, n_cols = int(n_rows), int(n_cols)
-    if n_rows < 1 or n_cols < 1:
-        raise ValueError(f"n_rows and n_cols must be positive, got {n_rows} x {n_cols}")
-    slip = float(slip)
+    n_rows = _check_int(n_rows, "n_rows", minimum=1)
+    n_cols = _check_int(n_cols, "n_cols", minimum=1)
+    slip = _check_real(slip, "slip")
     if not 0.0 <= slip <= 1.0:
         raise ValueError(f"slip must lie in [0, 1], got {slip}")
+    if sparse is not None:
+        sparse = _check_bool(sparse, "sparse")
     blocked = set()
     for cell in walls or ():
-        r, c = (int(x) for x in cell)
+        r, c = _check_cell(cell, "walls")
         if not (0 <= r < n_rows and 0 <= c < n_cols):
             raise ValueError(f"walls: cell {(r, c)} is outside the {n_rows} x {n_cols} grid")
         blocked.add((r, c))
@@ -109,8 +110,8 @@ def gridworld(
     transitions = t if sparse else t.toarray().reshape(n_states, n_actions, n_states)
 
     terminal = []
-    for cell in terminal_cells or ():
-        cell = tuple(int(x) for x in cell)
+    for raw in terminal_cells or ():
+        cell = _check_cell(raw, "terminal_cells")
         if cell not in index:
             raise ValueError(f"terminal_cells: {cell} is a wall or outside the grid")
         terminal.append(index[cell])
@@ -123,3 +124,17 @@ def gridworld(
         state_labels=cells,
         action_labels=list(GRID_ACTIONS),
     )
+
+
+def _check_cell(cell: Sequence[int], name: str) -> tuple[int, int]:
+    """A ``(row, col)`` pair of integers, or an error naming ``name``."""
+    if isinstance(cell, str | bytes) or not hasattr(cell, "__len__"):
+        raise TypeError(f"{name}: a cell must be a (row, col) pair of integers, got {cell!r}")
+    if len(cell) != 2:
+        raise ValueError(f"{name}: a cell must be a (row, col) pair, got {cell!r}")
+    try:
+        return (_check_int(cell[0], name), _check_int(cell[1], name))
+    except TypeError:
+        raise TypeError(
+            f"{name}: a cell must be a (row, col) pair of integers, got {cell!r}"
+        ) from None

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.sparse as sp
 
-from pymc_birl.mdp.tabular import TabularMDP
+from pymc_birl.mdp.tabular import TabularMDP, _check_bool
 
 if TYPE_CHECKING:  # gymnasium is optional: an env is only read, never imported at run time
     import gymnasium
@@ -52,6 +52,8 @@ def from_gymnasium(
     >>> mdp.n_states, mdp.n_actions  # doctest: +SKIP
     (16, 4)
     """
+    if sparse is not None:
+        sparse = _check_bool(sparse, "sparse")
     # Any: the toy-text attributes read here (P, Discrete spaces' n) are not on gymnasium.Env
     base: Any = getattr(env, "unwrapped", env)
     table = getattr(base, "P", None)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from pymc_birl.mdp.tabular import TabularMDP
+from pymc_birl.mdp.tabular import TabularMDP, _check_bool, _check_int, _check_real, _make_rng
 
 __all__ = ["chain", "random_mdp"]
 
@@ -36,10 +36,8 @@ def chain(n_states: int, *, slip: float = 0.1, discount: float = 0.9) -> Tabular
     >>> envs.chain(5).transition_matrix[0, 1].round(2).tolist()
     [0.1, 0.9, 0.0, 0.0, 0.0]
     """
-    n_states = int(n_states)
-    if n_states < 1:
-        raise ValueError(f"n_states must be positive, got {n_states}")
-    slip = float(slip)
+    n_states = _check_int(n_states, "n_states", minimum=1)
+    slip = _check_real(slip, "slip")
     if not 0.0 <= slip <= 1.0:
         raise ValueError(f"slip must lie in [0, 1], got {slip}")
     t = np.zeros((n_states, 2, n_states))
@@ -91,12 +89,17 @@ def random_mdp(
     >>> mdp.n_transitions
     600
     """
-    gen = np.random.default_rng(rng)
-    n_states, n_actions, branching = int(n_states), int(n_actions), int(branching)
-    if n_states < 1 or n_actions < 1:
-        raise ValueError("n_states and n_actions must be positive")
+    n_states = _check_int(n_states, "n_states", minimum=1)
+    n_actions = _check_int(n_actions, "n_actions", minimum=1)
+    branching = _check_int(branching, "branching")
+    sparse = _check_bool(sparse, "sparse")
     if not 1 <= branching <= n_states:
         raise ValueError(f"branching must lie in [1, n_states={n_states}], got {branching}")
+    # the discount is checked before any drawing (TabularMDP would check it only at the end)
+    discount = _check_real(discount, "discount")
+    if not 0.0 <= discount < 1.0:
+        raise ValueError(f"discount must lie in [0, 1), got {discount}")
+    gen = _make_rng(rng)
     n_rows = n_states * n_actions
     cols = np.stack([gen.choice(n_states, size=branching, replace=False) for _ in range(n_rows)])
     probs = gen.dirichlet(np.ones(branching), size=n_rows)

@@ -53,3 +53,27 @@ def test_chain_and_random_mdp():
     assert rmdp.n_transitions == 30 * 2 * 5
     with pytest.raises(ValueError, match="branching"):
         envs.random_mdp(3, 2, 5)
+
+
+@pytest.mark.parametrize(
+    ("args", "kwargs", "error", "name"),
+    [
+        ((2.5, 3), {}, TypeError, "n_rows"),
+        ((3, True), {}, TypeError, "n_cols"),
+        ((3, -1), {}, ValueError, "n_cols"),
+        ((3, 3), {"sparse": "yes"}, TypeError, "sparse"),
+        ((3, 3), {"slip": "0.2"}, TypeError, "slip"),
+        ((3, 3), {"walls": [(0.5, 1)]}, TypeError, "walls"),
+        ((3, 3), {"walls": [(0, 1, 2)]}, ValueError, "walls"),
+        ((3, 3), {"terminal_cells": [(2.0, 2.5)]}, TypeError, "terminal_cells"),
+        ((3, 3), {"terminal_cells": [2]}, TypeError, "terminal_cells"),
+    ],
+)
+def test_gridworld_rejects_bad_options(args, kwargs, error, name):
+    with pytest.raises(error, match=name):
+        envs.gridworld(*args, **kwargs)
+
+
+def test_gridworld_accepts_numpy_integers():
+    mdp = envs.gridworld(np.int64(2), np.int32(3), walls=[(np.int64(0), 1)])
+    assert mdp.n_states == 5

@@ -54,3 +54,8 @@ def test_other_toy_text_envs_convert(name, n_s, n_a):
 def test_non_tabular_env_is_rejected():
     with pytest.raises(TypeError, match=r"env.unwrapped.P"):
         envs.from_gymnasium(object())
+
+
+def test_from_gymnasium_rejects_bad_sparse_option():
+    with pytest.raises(TypeError, match="sparse"):
+        envs.from_gymnasium(gym.make("FrozenLake-v1"), sparse="yes")
