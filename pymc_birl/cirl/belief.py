@@ -28,6 +28,34 @@ _log = logging.getLogger("pymc_birl")
 OnImpossible = Literal["keep", "raise"]
 
 
+def _real_array(values: ArrayLike, name: str) -> np.ndarray:
+    arr = np.asarray(values)
+    if np.iscomplexobj(arr) or arr.dtype.kind not in "biuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    return arr
+
+
+def _check_belief(belief: ArrayLike, name: str = "belief") -> np.ndarray:
+    """A probability vector: finite, non-negative, summing to one up to rounding."""
+    raw = _real_array(belief, name)
+    b = raw.astype(float)
+    if b.ndim != 1 or b.size == 0:
+        raise ValueError(f"{name} must have shape (K,) with K >= 1, got {b.shape}")
+    if not np.all(np.isfinite(b)) or np.any(b < 0):
+        bad = int(np.flatnonzero(~np.isfinite(b) | (b < 0))[0])
+        raise ValueError(
+            f"{name} must be finite and non-negative; entry {bad} is {b[bad]} "
+            "(a negative or NaN belief has no Bayesian update)"
+        )
+    # The rule of TabularMDP's rows: rounding of the input's dtype, K terms summed.
+    eps = np.finfo(raw.dtype).eps if raw.dtype.kind == "f" else np.finfo(float).eps
+    tol = max(1e-8, 128 * float(eps) * b.size)
+    total = float(b.sum())
+    if abs(total - 1.0) > tol:
+        raise ValueError(f"{name} must sum to 1 (tolerance {tol:.3g}), it sums to {total:.12g}")
+    return b
+
+
 def human_action_likelihood(
     q_human: ArrayLike, *, beta: float = np.inf, available: ArrayLike | None = None
 ) -> np.ndarray:
@@ -36,12 +64,12 @@ def human_action_likelihood(
     Parameters
     ----------
     q_human : array_like, shape (A_H, K)
-        The human's action values for each parameter.
+        The human's action values for each parameter (finite, real, non-empty).
     beta : float
         Inverse temperature: ``inf`` (default) is the rational (argmax) human, ties split
         evenly; ``0`` is uniformly random.
     available : array_like of bool, shape (A_H,), optional
-        Available actions; the others get probability 0.
+        Available actions; the others get probability 0. A boolean mask (not 0/1 numbers).
 
     Returns
     -------
@@ -58,11 +86,15 @@ def human_action_likelihood(
     >>> human_action_likelihood(q, beta=np.log(3.0)).round(3).tolist()
     [[0.75, 0.5], [0.25, 0.5]]
     """
-    q = np.asarray(q_human, dtype=float)
-    if q.ndim != 2:
-        raise ValueError(f"q_human must have shape (A_H, K), got {q.shape}")
+    q = _real_array(q_human, "q_human").astype(float)
+    if q.ndim != 2 or q.size == 0:
+        raise ValueError(f"q_human must have shape (A_H, K) with A_H, K >= 1, got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("q_human contains non-finite values")
     if available is not None:
-        avail = np.asarray(available, dtype=bool)
+        avail = np.asarray(available)
+        if avail.dtype.kind != "b":
+            raise TypeError(f"available must be a boolean mask, got dtype {avail.dtype}")
         if avail.shape != (q.shape[0],):
             raise ValueError(f"available must have shape ({q.shape[0]},), got {avail.shape}")
         if not avail.any():
@@ -81,9 +113,11 @@ def update_belief(
     Parameters
     ----------
     belief : array_like, shape (K,)
-        The prior belief ``b``.
+        The prior belief ``b``: finite, non-negative, summing to one (within
+        ``max(1e-8, 128 * eps * K)``, ``eps`` the machine epsilon of its dtype).
     likelihood : array_like, shape (K,)
-        ``P(observation | theta)``, for instance one row of :func:`human_action_likelihood`.
+        ``P(observation | theta)``, for instance one row of :func:`human_action_likelihood`:
+        finite and non-negative (it may be known up to a constant factor only).
     on_impossible : {"keep", "raise"}
         What to do when the observation has probability zero under ``belief`` (an
         off-path action, after which Bayes' rule is undefined): keep the belief unchanged
@@ -95,6 +129,14 @@ def update_belief(
     ndarray, shape (K,)
         The posterior ``b'`` (a copy of ``b`` for an impossible observation kept).
 
+    Raises
+    ------
+    ValueError
+        If ``belief`` is not a probability vector, ``likelihood`` is negative, non-finite or
+        of another shape, or the observation is impossible and ``on_impossible="raise"``.
+    TypeError
+        If ``belief`` or ``likelihood`` is not real (complex, strings).
+
     Examples
     --------
     >>> from pymc_birl.cirl import update_belief
@@ -103,16 +145,16 @@ def update_belief(
     >>> update_belief([1.0, 0.0], [0.0, 1.0]).tolist()   # impossible: kept
     [1.0, 0.0]
     """
-    b = np.asarray(belief, dtype=float)
-    lik = np.asarray(likelihood, dtype=float)
-    if b.ndim != 1:
-        raise ValueError(f"belief must have shape (K,), got {b.shape}")
+    if not isinstance(on_impossible, str):
+        raise TypeError(f"on_impossible must be 'keep' or 'raise', got {on_impossible!r}")
+    if on_impossible not in ("keep", "raise"):
+        raise ValueError(f"on_impossible must be 'keep' or 'raise', got {on_impossible!r}")
+    b = _check_belief(belief)
+    lik = _real_array(likelihood, "likelihood").astype(float)
     if lik.shape != b.shape:
         raise ValueError(f"likelihood must have shape {b.shape}, got {lik.shape}")
     if np.any(lik < 0) or not np.all(np.isfinite(lik)):
         raise ValueError("likelihood must be finite and non-negative")
-    if on_impossible not in ("keep", "raise"):
-        raise ValueError(f"on_impossible must be 'keep' or 'raise', got {on_impossible!r}")
     post = b * lik
     total = post.sum()
     if not total > 0:
@@ -158,8 +200,10 @@ def belief_update_from_values(
     >>> belief_update_from_values([0.5, 0.5], q, 1).tolist()
     [0.0, 1.0]
     """
+    if isinstance(human_action, bool | np.bool_) or not isinstance(human_action, int | np.integer):
+        raise TypeError(f"human_action must be an integer action index, got {human_action!r}")
     lik = human_action_likelihood(q_human, beta=beta, available=available)
     a = int(human_action)
-    if a != human_action or not 0 <= a < lik.shape[0]:
+    if not 0 <= a < lik.shape[0]:
         raise ValueError(f"human_action must be in [0, {lik.shape[0]}), got {human_action!r}")
     return update_belief(belief, lik[a], on_impossible=on_impossible)

@@ -52,3 +52,75 @@ def test_update_from_values_rational_reveals_theta():
     np.testing.assert_allclose(post, [0.0, 0.375, 0.625])
     with pytest.raises(ValueError, match="human_action must be in"):
         belief_update_from_values([0.2, 0.3, 0.5], q, 2)
+
+
+# issue #22, item 4: a belief or likelihood that is not one fails early, naming the argument
+@pytest.mark.parametrize(
+    ("belief", "error", "match"),
+    [
+        ([-0.2, 1.2], ValueError, "belief"),
+        ([np.nan, 1.0], ValueError, "belief"),
+        ([np.inf, 0.0], ValueError, "belief"),
+        ([0.3, 0.3], ValueError, "belief must sum to 1"),
+        ([0.0, 0.0], ValueError, "belief must sum to 1"),
+        ([], ValueError, "belief"),
+        ([0.5 + 0j, 0.5], TypeError, "belief"),
+        (["a", "b"], TypeError, "belief"),
+    ],
+)
+def test_update_belief_rejects_invalid_beliefs(belief, error, match):
+    with pytest.raises(error, match=match):
+        update_belief(belief, np.ones(len(belief)))
+
+
+@pytest.mark.parametrize(
+    ("likelihood", "error"),
+    [
+        ([np.nan, 1.0], ValueError),
+        ([-1.0, 1.0], ValueError),
+        ([1j, 1.0], TypeError),
+        ([[1.0, 1.0]], ValueError),
+    ],
+)
+def test_update_belief_rejects_invalid_likelihoods(likelihood, error):
+    with pytest.raises(error, match="likelihood"):
+        update_belief([0.5, 0.5], likelihood)
+
+
+def test_update_belief_rejects_bad_on_impossible():
+    with pytest.raises(ValueError, match="on_impossible"):
+        update_belief([0.5, 0.5], [1.0, 1.0], on_impossible="ignore")
+    with pytest.raises(TypeError, match="on_impossible"):
+        update_belief([0.5, 0.5], [1.0, 1.0], on_impossible=None)
+
+
+def test_update_belief_accepts_rounding_and_unnormalised_likelihoods():
+    # a belief summing to 1 up to rounding, and a likelihood known up to a constant
+    post = update_belief(np.full(3, 1 / 3), [2.0, 4.0, 2.0])
+    np.testing.assert_allclose(post, [0.25, 0.5, 0.25])
+    np.testing.assert_allclose(update_belief(np.float32([0.1, 0.9]), [1.0, 1.0]), [0.1, 0.9])
+
+
+def test_human_action_likelihood_rejects_invalid_values():
+    with pytest.raises(ValueError, match="q_human"):
+        human_action_likelihood(np.array([[np.nan, 0.0], [1.0, 0.0]]))
+    with pytest.raises(ValueError, match="q_human"):
+        human_action_likelihood(np.zeros((0, 2)))
+    with pytest.raises(TypeError, match="q_human"):
+        human_action_likelihood(np.array([[1j, 0.0], [1.0, 0.0]]))
+    with pytest.raises(TypeError, match="available"):
+        human_action_likelihood(np.zeros((2, 2)), available=[0.5, 2.0])
+    with pytest.raises(TypeError, match="available"):
+        human_action_likelihood(np.zeros((2, 2)), available=["yes", "no"])
+    with pytest.raises(ValueError, match="beta"):
+        human_action_likelihood(np.zeros((2, 2)), beta=-1.0)
+
+
+def test_belief_update_from_values_rejects_non_integer_actions():
+    q = np.array([[1.0, 0.0], [0.0, 1.0]])
+    for bad in (True, 1.0, "1"):
+        with pytest.raises(TypeError, match="human_action"):
+            belief_update_from_values([0.5, 0.5], q, bad)
+    np.testing.assert_allclose(belief_update_from_values([0.5, 0.5], q, np.int64(1)), [0, 1])
+    with pytest.raises(ValueError, match="belief"):
+        belief_update_from_values([-0.5, 1.5], q, 1)
