@@ -351,15 +351,27 @@ def value_iteration(
     tol : float
         Stop once the sup-norm distance of Q to the fixed point is provably below ``tol``
         (from the contraction bound on successive iterates; at least 64 ulps of ``|Q|``).
+        Positive and finite.
     max_iter : int
-        Raise :class:`ConvergenceError` if the tolerance is not reached by then.
+        Raise :class:`ConvergenceError` if the tolerance is not reached by then; a positive
+        integer.
     q_init : array_like (S, A), optional
-        Starting Q (zeros by default).
+        Starting Q (zeros by default); real and finite.
 
     Returns
     -------
     ndarray of shape (S, A)
         The Q-values of the fixed point.
+
+    Raises
+    ------
+    ValueError
+        If ``reward`` or ``q_init`` has the wrong shape or non-finite values, or ``tol``,
+        ``max_iter`` or ``beta`` is out of range.
+    TypeError
+        If an option has the wrong type (a float ``max_iter``, a complex ``q_init``, ...).
+    ConvergenceError
+        If ``max_iter`` iterations do not reach the tolerance.
 
     Examples
     --------
@@ -452,9 +464,11 @@ def policy_iteration(
     reward : array_like
         See :func:`reward_matrix`.
     q_init : array_like (S, A), optional
-        Warm start: the first policy is greedy in ``q_init`` (else in the reward).
+        Warm start: the first policy is greedy in ``q_init`` (else in the reward); real and
+        finite.
     max_iter : int
-        Raise :class:`ConvergenceError` after this many policy improvements.
+        Raise :class:`ConvergenceError` after this many policy improvements; a positive
+        integer.
     return_policy : bool
         Also return the optimal deterministic policy, shape (S,).
 
@@ -464,6 +478,16 @@ def policy_iteration(
         The optimal Q-values.
     policy : ndarray (S,), only if ``return_policy``
         The optimal deterministic policy.
+
+    Raises
+    ------
+    ValueError
+        If ``reward`` or ``q_init`` has the wrong shape or non-finite values, or ``max_iter``
+        is out of range.
+    TypeError
+        If an option has the wrong type (a float ``max_iter``, a complex ``q_init``, ...).
+    ConvergenceError
+        If the policy still improves after ``max_iter`` iterations.
     """
     max_iter = _check_int(max_iter, "max_iter", minimum=1)
     return_policy = _check_bool(return_policy, "return_policy")
@@ -510,15 +534,27 @@ def soft_policy_iteration(
         Inverse temperature of the soft operator, positive and finite.
     tol : float
         Stop once the relative change of ``V`` is at most ``tol`` (or rounding stalls it).
+        Positive and finite.
     max_iter : int
-        Raise :class:`ConvergenceError` after this many Newton steps.
+        Raise :class:`ConvergenceError` after this many Newton steps; a positive integer.
     q_init : array_like (S, A), optional
-        Warm start: the first ``V`` is the soft value of ``q_init`` (else zero).
+        Warm start: the first ``V`` is the soft value of ``q_init`` (else zero); real and
+        finite.
 
     Returns
     -------
     ndarray of shape (S, A)
         The soft Q-values.
+
+    Raises
+    ------
+    ValueError
+        If ``reward`` or ``q_init`` has the wrong shape or non-finite values, or ``tol``,
+        ``max_iter`` or ``beta`` is out of range.
+    TypeError
+        If an option has the wrong type (a float ``max_iter``, a complex ``q_init``, ...).
+    ConvergenceError
+        If ``max_iter`` iterations do not reach the tolerance.
     """
     beta = _check_bellman("soft", beta)
     tol = _check_positive(tol, "tol")

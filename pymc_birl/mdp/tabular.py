@@ -13,7 +13,33 @@ from numpy.typing import ArrayLike
 
 __all__ = ["TabularMDP", "read_only_copy"]
 
+# The float64 tolerance of a row sum; lower precisions get a few hundred of their own eps per
+# successor (see _sum_tolerance).
 _ROW_SUM_TOL = 1e-8
+_EPS_PER_TERM = 256
+
+
+def _sum_tolerance(dtype: np.dtype, n_terms: ArrayLike) -> np.ndarray:
+    """How far from 1 a sum of ``n_terms`` probabilities held in ``dtype`` may be.
+
+    ``max(1e-8, 256 * eps(dtype) * n_terms)``: each term carries rounding of its dtype (a
+    float32 Dirichlet draw or softmax is a distribution only to ~1e-7 per entry), and the
+    bound grows with the number of terms summed. Integer and boolean input count as float64.
+    """
+    eps = float(np.finfo(dtype).eps) if dtype.kind == "f" else float(np.finfo(float).eps)
+    n = np.maximum(np.asarray(n_terms, dtype=float), 1.0)
+    return np.maximum(_ROW_SUM_TOL, _EPS_PER_TERM * eps * n)
+
+
+def _probability_dtype(dtype: np.dtype, name: str) -> None:
+    """Refuse dtypes that cannot hold probabilities: complex, non-numeric, half precision."""
+    if dtype.kind == "c":
+        raise TypeError(f"{name} must hold real probabilities, got complex dtype {dtype}")
+    if dtype.kind == "f" and np.finfo(dtype).eps > 1e-4:
+        raise TypeError(
+            f"{name} has dtype {dtype}, too coarse for probabilities (256 eps per entry would "
+            "accept rows far from a distribution); pass float32 or float64"
+        )
 
 
 def read_only_copy(array: ArrayLike) -> np.ndarray:
@@ -41,14 +67,22 @@ class TabularMDP:
     ----------
     transition_matrix : array_like or scipy.sparse matrix
         Either a dense array of shape ``(S, A, S)`` with ``T[s, a, s'] = P(s' | s, a)``, or a
-        scipy.sparse matrix of shape ``(S * A, S)`` whose row ``s * A + a`` is ``T(s, a, .)``.
-        Sparse input stays sparse in every planner and in the Op.
+        scipy.sparse matrix of shape ``(S * A, S)`` whose row ``s * A + a`` is ``T(s, a, .)``,
+        with ``S, A >= 1``. Sparse input stays sparse in every planner and in the Op.
+        Entries must be real (complex is refused), finite and non-negative, and each row must
+        sum to one within ``max(1e-8, 256 * eps * n)``, where ``eps`` is the machine epsilon
+        of the input's dtype (float64 for integers and booleans) and ``n`` the row's number
+        of nonzero successors: 1e-8 for float64, about ``3e-5 * n`` for float32. Input of a
+        lower precision than float64 is stored in float64 with its rows renormalised; float16
+        is refused (its rounding is too coarse to tell a distribution).
     discount : float
-        The discount factor gamma, in ``[0, 1)``.
+        The discount factor gamma, a real number in ``[0, 1)``.
     initial_state_dist : array_like of shape (S,), optional
-        Start-state distribution. Defaults to uniform over the non-terminal states.
+        Start-state distribution (the same dtype rules and sum tolerance as a row of
+        ``transition_matrix``). Defaults to uniform over the non-terminal states.
     feature_matrix : array_like of shape (S, F) or (S, A, F), optional
-        Reward features, for rewards that are linear in a weight vector.
+        Reward features, for rewards that are linear in a weight vector; real, finite,
+        ``F >= 1``.
     terminal_states : array_like of int, optional
         Absorbing states. Their rows of ``transition_matrix`` are replaced by self-loops, and
         an episode ends there: a terminal state pays its own reward ``R(s, a)`` once and nothing
@@ -57,6 +91,15 @@ class TabularMDP:
         (``V = R / (1 - gamma)``); declare them terminal to stop that.
     state_labels, action_labels : sequence, optional
         Labels used as ArviZ coordinates, for example ``(row, col)`` tuples for a gridworld.
+
+    Raises
+    ------
+    ValueError
+        If a shape, a value or a row sum is out of range (the message names the argument and
+        the first offending row or entry).
+    TypeError
+        If an argument has the wrong kind: complex, float16 or non-numeric arrays, a
+        discount that is a string or a bool, non-integer terminal states, unhashable labels.
 
     Notes
     -----
@@ -545,12 +588,16 @@ def _check_mdp(mdp: Any) -> None:
 # ---------------------------------------------------------------------- validation helpers
 def _check_transitions(t: Any) -> tuple[Any, int, int, bool]:
     if sp.issparse(t):
+        in_dtype = np.dtype(t.dtype)
+        _probability_dtype(in_dtype, "transition_matrix")
+        if in_dtype.kind not in "biuf":
+            raise TypeError(f"transition_matrix must hold real numbers, got dtype {in_dtype}")
         t = sp.csr_matrix(t, dtype=float)
         n_rows, n_states = t.shape
-        if n_states == 0 or n_rows % n_states != 0:
+        if n_states == 0 or n_rows == 0 or n_rows % n_states != 0:
             raise ValueError(
-                "transition_matrix: a sparse transition matrix must have shape (S * A, S); "
-                f"got {t.shape}, whose row count is not a multiple of its column count"
+                "transition_matrix: a sparse transition matrix must have shape (S * A, S) "
+                f"with S, A >= 1; got {t.shape}"
             )
         n_actions = n_rows // n_states
         data = t.data
@@ -569,10 +616,16 @@ def _check_transitions(t: Any) -> tuple[Any, int, int, bool]:
                 f"(s={row // n_actions}, a={row % n_actions}, s'={int(t.indices[bad])})"
             )
         sums = np.asarray(t.sum(axis=1)).ravel()
+        n_successors = np.diff(t.indptr)
         is_sparse = True
     else:
         try:
-            t = np.array(t, dtype=float)
+            raw = np.asarray(t)
+            in_dtype = raw.dtype
+            _probability_dtype(in_dtype, "transition_matrix")
+            if in_dtype.kind not in "biuf":
+                raise TypeError
+            t = np.array(raw, dtype=float)
         except (TypeError, ValueError):
             raise TypeError(
                 "transition_matrix must be a numeric array of shape (S, A, S) or a "
@@ -595,14 +648,24 @@ def _check_transitions(t: Any) -> tuple[Any, int, int, bool]:
             )
         sums = t.sum(axis=2).ravel()
         t = t.reshape(n_states * n_actions, n_states)
+        n_successors = np.count_nonzero(t, axis=1)
         is_sparse = False
-    off = np.abs(sums - 1.0) > _ROW_SUM_TOL
+    tol = _sum_tolerance(in_dtype, n_successors)
+    off = np.abs(sums - 1.0) > tol
     if off.any():
         row = int(np.flatnonzero(off)[0])
         raise ValueError(
             f"transition_matrix row (s={row // n_actions}, a={row % n_actions}) sums to "
-            f"{sums[row]:.12g}, not 1 (tolerance {_ROW_SUM_TOL}); {int(off.sum())} row(s) are off"
+            f"{sums[row]:.12g}, not 1 (tolerance {tol[row]:.3g} for {in_dtype}); "
+            f"{int(off.sum())} row(s) are off"
         )
+    if in_dtype.kind == "f" and np.finfo(in_dtype).eps > np.finfo(float).eps:
+        # A lower precision is a distribution only up to its rounding: renormalise in float64
+        # so that every planner sees stochastic rows.
+        if is_sparse:
+            t = sp.csr_matrix(sp.diags(1.0 / sums) @ t)
+        else:
+            t = t / sums[:, None]
     return t, n_states, n_actions, is_sparse
 
 
@@ -630,7 +693,11 @@ def _check_initial(dist: Any, n_states: int, terminal: np.ndarray) -> np.ndarray
         live = ~terminal if not terminal.all() else np.ones(n_states, dtype=bool)
         dist = live / live.sum()
         return read_only_copy(dist.astype(float))
-    dist = np.asarray(dist, dtype=float)
+    raw = np.asarray(dist)
+    _probability_dtype(raw.dtype, "initial_state_dist")
+    if raw.dtype.kind not in "biuf":
+        raise TypeError(f"initial_state_dist must hold real numbers, got dtype {raw.dtype}")
+    dist = raw.astype(float)
     if dist.shape != (n_states,):
         raise ValueError(f"initial_state_dist must have shape ({n_states},), got {dist.shape}")
     if not np.all(np.isfinite(dist)) or np.any(dist < 0):
@@ -639,18 +706,28 @@ def _check_initial(dist: Any, n_states: int, terminal: np.ndarray) -> np.ndarray
             f"initial_state_dist must be finite and non-negative; entry {bad} is {dist[bad]}"
         )
     total = dist.sum()
-    if abs(total - 1.0) > _ROW_SUM_TOL:
-        raise ValueError(f"initial_state_dist must sum to 1, it sums to {total:.12g}")
+    tol = float(_sum_tolerance(raw.dtype, np.count_nonzero(dist)))
+    if abs(total - 1.0) > tol:
+        raise ValueError(
+            f"initial_state_dist must sum to 1 (tolerance {tol:.3g}), it sums to {total:.12g}"
+        )
+    if raw.dtype.kind == "f" and np.finfo(raw.dtype).eps > np.finfo(float).eps:
+        dist = dist / total
     return read_only_copy(dist)
 
 
 def _check_features(features: Any, n_states: int, n_actions: int) -> np.ndarray | None:
     if features is None:
         return None
-    features = np.asarray(features, dtype=float)
+    features = _real_array(features, "feature_matrix")
     ok = (features.ndim == 2 and features.shape[0] == n_states) or (
         features.ndim == 3 and features.shape[:2] == (n_states, n_actions)
     )
+    if ok and features.shape[-1] == 0:
+        raise ValueError(
+            f"feature_matrix has no features (shape {features.shape}); pass None for an MDP "
+            "without features"
+        )
     if not ok:
         raise ValueError(
             f"feature_matrix must have shape (S, F) = ({n_states}, F) or "

@@ -189,3 +189,58 @@ def test_policy_transitions_rejects_float_actions():
 def test_labels_must_be_hashable():
     with pytest.raises(TypeError, match="state_labels"):
         TabularMDP(_two_state(), 0.9, state_labels=[{0}, {1}])
+
+
+# issue #22, item 7: the edges of the MDP
+def _float32_rows(rng, n_states=5, n_actions=3):
+    t = rng.dirichlet(np.ones(n_states), size=(n_states, n_actions)).astype(np.float32)
+    sums = t.astype(float).sum(axis=2)
+    assert np.abs(sums - 1).max() > 1e-8  # float32 rounding is beyond the float64 tolerance
+    return t
+
+
+def test_float32_transitions_that_are_distributions_are_accepted(rng):
+    t = _float32_rows(rng)
+    mdp = TabularMDP(t, 0.9)
+    # stored in float64 and renormalised: the planners see stochastic rows
+    assert mdp.transition_matrix.dtype == np.float64
+    np.testing.assert_allclose(mdp.transition_matrix.sum(axis=2), 1.0, atol=1e-15, rtol=0)
+    np.testing.assert_allclose(mdp.transition_matrix, t, rtol=1e-6)
+    sparse = TabularMDP(sp.csr_matrix(t.reshape(15, 5)), 0.9)
+    np.testing.assert_allclose(sparse.transition_matrix.toarray(), mdp.transition_matrix_2d)
+    # the tolerance grows with the rounding of float32, not to anything
+    t[0, 0, 0] += np.float32(1e-3)
+    with pytest.raises(ValueError, match=r"transition_matrix row \(s=0, a=0\)"):
+        TabularMDP(t, 0.9)
+
+
+def test_float32_initial_state_dist_is_accepted(rng):
+    dist = rng.dirichlet(np.ones(7)).astype(np.float32)
+    t = np.full((7, 1, 7), 1 / 7)
+    mdp = TabularMDP(t, 0.9, initial_state_dist=dist)
+    assert mdp.initial_state_dist.sum() == pytest.approx(1.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_complex_or_half_precision_transitions_are_rejected(sparse):
+    t = _two_state().astype(complex)
+    with pytest.raises(TypeError, match="transition_matrix"):
+        TabularMDP(sp.csr_matrix(t.reshape(4, 2)) if sparse else t, 0.9)
+    if not sparse:  # scipy.sparse has no float16
+        with pytest.raises(TypeError, match="transition_matrix"):
+            TabularMDP(_two_state().astype(np.float16), 0.9)
+    with pytest.raises(TypeError, match="transition_matrix"):
+        TabularMDP(np.full((2, 2, 2), "0.5"), 0.9)
+
+
+def test_empty_sparse_transitions_and_features_are_rejected():
+    with pytest.raises(ValueError, match="transition_matrix"):
+        TabularMDP(sp.csr_matrix((0, 3)), 0.9)
+    with pytest.raises(ValueError, match="feature_matrix"):
+        TabularMDP(_two_state(), 0.9, feature_matrix=np.zeros((2, 0)))
+    with pytest.raises(ValueError, match="feature_matrix"):
+        TabularMDP(_two_state(), 0.9, feature_matrix=np.zeros((2, 2, 0)))
+    with pytest.raises(TypeError, match="feature_matrix"):
+        TabularMDP(_two_state(), 0.9, feature_matrix=np.ones((2, 1)) * 1j)
+    with pytest.raises(TypeError, match="initial_state_dist"):
+        TabularMDP(_two_state(), 0.9, initial_state_dist=[0.5 + 0j, 0.5])

@@ -215,3 +215,51 @@ def test_planners_accept_numpy_integer_options():
     q = P.value_iteration(envs.chain(3), np.arange(3.0), max_iter=np.int64(10_000))
     q2 = P.policy_iteration(envs.chain(3), np.arange(3.0), max_iter=np.int32(50))
     np.testing.assert_allclose(q, q2, atol=1e-8)
+
+
+# issue #22, item 7: tolerances and iteration limits of every planner
+@pytest.mark.parametrize(
+    "planner", [P.value_iteration, P.policy_iteration, P.soft_policy_iteration]
+)
+@pytest.mark.parametrize("max_iter", [0, -5])
+def test_planners_reject_non_positive_max_iter(planner, max_iter):
+    with pytest.raises(ValueError, match="max_iter must be at least 1"):
+        planner(envs.chain(3), np.zeros(3), max_iter=max_iter)
+
+
+@pytest.mark.parametrize("planner", [P.value_iteration, P.soft_policy_iteration])
+@pytest.mark.parametrize("tol", [-1e-8, 0.0, np.nan, np.inf])
+def test_planners_reject_bad_tolerances(planner, tol):
+    with pytest.raises(ValueError, match="tol must be a positive finite number"):
+        planner(envs.chain(3), np.zeros(3), tol=tol)
+
+
+@pytest.mark.parametrize(
+    "planner", [P.value_iteration, P.policy_iteration, P.soft_policy_iteration]
+)
+@pytest.mark.parametrize(
+    ("q_init", "error"),
+    [
+        (np.zeros((2, 3)), ValueError),
+        (np.zeros(6), ValueError),
+        (np.zeros((3, 2, 1)), ValueError),
+        (np.full((3, 2), np.nan), ValueError),
+        (np.full((3, 2), np.inf), ValueError),
+        (np.zeros((3, 2)) + 1j, TypeError),
+    ],
+)
+def test_planners_check_q_init(planner, q_init, error):
+    with pytest.raises(error, match="q_init"):
+        planner(envs.chain(3), np.zeros(3), q_init=q_init)
+
+
+def test_value_iteration_with_one_sweep_raises_convergence_error():
+    with pytest.raises(ConvergenceError, match="max_iter=1"):
+        P.value_iteration(envs.chain(3, discount=0.9), np.arange(3.0), max_iter=1)
+
+
+def test_complex_rewards_are_rejected():
+    with pytest.raises(TypeError, match="reward"):
+        P.value_iteration(envs.chain(3), np.zeros(3) + 1j)
+    with pytest.raises(TypeError, match="reward"):
+        P.reward_matrix(envs.chain(3), ["a", "b", "c"])
