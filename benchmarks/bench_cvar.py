@@ -56,7 +56,7 @@ def _run(mdp, draws, *, lazy: bool, repeat: int) -> dict:
     pi = None
     for _ in range(repeat):
         start = time.perf_counter()
-        pi = cvar_policy(draws, mdp, alpha=0.95, lam=0.5, lazy_constraints=lazy)
+        pi = cvar_policy(mdp, draws, alpha=0.95, lam=0.5, lazy_constraints=lazy)
         walls.append(time.perf_counter() - start)
         builds.append(pi.attrs["build_time"])
         solves.append(pi.attrs["solve_time"])

@@ -160,7 +160,7 @@ def run_demo(
     out.mkdir(parents=True, exist_ok=True)
     nc_path = out / "birl_gridworld.nc"
     idata.to_netcdf(str(nc_path))
-    paths = {"netcdf": nc_path, **_write_plots(idata, mdp, demos, out)}
+    paths = {"netcdf": nc_path, **_write_plots(mdp, idata, demos, out)}
     return {
         "idata": idata,
         "summary": summary,
@@ -226,7 +226,7 @@ def _output_problem(out: Path) -> str | None:
     return None
 
 
-def _write_plots(idata, mdp, demos, out: Path) -> dict:
+def _write_plots(mdp, idata, demos, out: Path) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -234,11 +234,11 @@ def _write_plots(idata, mdp, demos, out: Path) -> dict:
 
     from pymc_birl.analysis.plots import plot_policy, plot_reward_map
 
-    fig, _ = plot_reward_map(idata, mdp, demonstrations=demos)
+    fig, _ = plot_reward_map(mdp, idata, demonstrations=demos)
     reward_png = out / "reward_map.png"
     fig.savefig(reward_png, dpi=120, bbox_inches="tight")
     plt.close(fig)
-    fig, _ = plot_policy(idata, mdp)
+    fig, _ = plot_policy(mdp, idata)
     policy_png = out / "policy.png"
     fig.savefig(policy_png, dpi=120, bbox_inches="tight")
     plt.close(fig)

@@ -292,7 +292,7 @@ class BIRL:
         idata = self._require_fit()
         from pymc_birl.analysis import policy as _policy
 
-        return getattr(_policy, kinds[kind])(idata, self.mdp, **kwargs)
+        return getattr(_policy, kinds[kind])(self.mdp, idata, **kwargs)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from pymc_birl.mdp import TabularMDP
 
 
@@ -21,3 +23,18 @@ def check_alpha(alpha: float) -> float:
     if not 0.0 <= value < 1.0:
         raise ValueError(f"alpha must lie in [0, 1), got {value}")
     return value
+
+
+def check_no_nan(values: np.ndarray, name: str, caller: str) -> np.ndarray:
+    """``values`` unchanged, or a ValueError that says how many of them are NaN.
+
+    A NaN is never dropped or averaged over silently: it means something upstream failed
+    (a diverged chain, a planner that did not converge), and the caller should see it.
+    """
+    n_nan = int(np.count_nonzero(np.isnan(values)))
+    if n_nan:
+        raise ValueError(
+            f"{caller}: {name} contains {n_nan} NaN value{'s' if n_nan > 1 else ''} "
+            f"(of {values.size}); remove them or fix what produced them"
+        )
+    return values

@@ -28,7 +28,7 @@ import xarray as xr
 from numpy.typing import ArrayLike
 from scipy import stats
 
-from pymc_birl.analysis._checks import check_alpha, check_mdp
+from pymc_birl.analysis._checks import check_alpha, check_mdp, check_no_nan
 from pymc_birl.analysis.posterior import (
     Posterior,
     _flatten_dataarray,
@@ -40,6 +40,7 @@ from pymc_birl.analysis.posterior import (
     state_dataarray,
 )
 from pymc_birl.mdp import TabularMDP
+from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.mdp.linalg import PolicyFactor
 from pymc_birl.mdp.planning import (
@@ -83,14 +84,14 @@ def _raw_draws(posterior: Posterior, var_name: str) -> np.ndarray:
     return values
 
 
-def _point_estimate(draws: np.ndarray, estimator: str | ArrayLike) -> np.ndarray:
+def _point_estimate(draws: np.ndarray, estimator: str | ArrayLike, caller: str) -> np.ndarray:
     if isinstance(estimator, str):
         if estimator == "mean":
             return draws.mean(axis=0)
         if estimator == "median":
             return np.median(draws, axis=0)
         raise ValueError(f"estimator must be 'mean', 'median' or an array, got {estimator!r}")
-    est = np.asarray(estimator, dtype=float)
+    est = check_no_nan(np.asarray(estimator, dtype=float), "estimator", caller)
     if est.shape != draws.shape[1:]:
         raise ValueError(
             f"estimator: an explicit estimate must have the draws' shape {draws.shape[1:]}, "
@@ -149,6 +150,11 @@ def reward_loss(
     float
         The loss, non-negative.
 
+    Raises
+    ------
+    ValueError
+        If the draws, ``true_reward`` or an explicit ``estimator`` contain NaN.
+
     Examples
     --------
     >>> import numpy as np
@@ -159,17 +165,18 @@ def reward_loss(
     """
     if mdp is not None:
         mdp = check_mdp(mdp)
-        draws = reward_draws(posterior, mdp, var_name=var_name)
+        draws = reward_draws(mdp, posterior, var_name=var_name)
         truth = reward_matrix(mdp, true_reward)
     else:
-        draws = _raw_draws(posterior, var_name)
+        draws = check_no_nan(_raw_draws(posterior, var_name), "posterior", "reward_loss")
         truth = np.asarray(true_reward, dtype=float)
         if truth.shape != draws.shape[1:]:
             raise ValueError(
                 f"true_reward must have the shape of one draw, {draws.shape[1:]}, got "
                 f"{truth.shape} (pass mdp= to compare (S, A) rewards)"
             )
-    return _mean_power(_point_estimate(draws, estimator) - truth, ord)
+    check_no_nan(truth, "true_reward", "reward_loss")
+    return _mean_power(_point_estimate(draws, estimator, "reward_loss") - truth, ord)
 
 
 def _normalise(x: np.ndarray, method: str) -> np.ndarray:
@@ -183,6 +190,9 @@ def _normalise(x: np.ndarray, method: str) -> np.ndarray:
             "to normalise"
         )
     return x / sd
+
+
+_NRD = "normalized_reward_distance"
 
 
 def normalized_reward_distance(
@@ -239,6 +249,11 @@ def normalized_reward_distance(
     float
         The distance, non-negative.
 
+    Raises
+    ------
+    ValueError
+        If ``reward`` (or its posterior point estimate) or ``true_reward`` contains NaN.
+
     Examples
     --------
     >>> from pymc_birl.analysis.metrics import normalized_reward_distance
@@ -254,15 +269,17 @@ def normalized_reward_distance(
     )
     if is_posterior:
         if mdp is not None:
-            draws = reward_draws(reward, mdp, var_name=var_name)
+            draws = reward_draws(check_mdp(mdp), reward, var_name=var_name)
         else:
-            draws = _raw_draws(reward, var_name)
-        est = _point_estimate(draws, estimator)
+            draws = check_no_nan(_raw_draws(reward, var_name), "reward", _NRD)
+        est = _point_estimate(draws, estimator, _NRD)
     else:
         est = np.asarray(reward, dtype=float)
         if mdp is not None:
             est = reward_matrix(mdp, est)
     truth = reward_matrix(mdp, true_reward) if mdp is not None else np.asarray(true_reward, float)
+    check_no_nan(est, "reward", _NRD)
+    check_no_nan(truth, "true_reward", _NRD)
     if est.shape != truth.shape:
         raise ValueError(
             f"reward and true_reward must have the same shape, got {est.shape} and "
@@ -289,8 +306,8 @@ def _clip_rounding(diff: np.ndarray, scale: float) -> np.ndarray:
 
 
 def expected_value_difference(
-    policy: ArrayLike,
     mdp: TabularMDP,
+    policy: ArrayLike,
     true_reward: ArrayLike,
     *,
     initial_state_dist: ArrayLike | None = None,
@@ -303,10 +320,11 @@ def expected_value_difference(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``expected_value_difference(policy, mdp, true_reward)``
+        still works, with a ``FutureWarning``.)
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
         The policy to score.
-    mdp : TabularMDP
-        The MDP.
     true_reward : array_like
         Any reward :func:`pymc_birl.mdp.planning.reward_matrix` accepts.
     initial_state_dist : array_like (S,), optional
@@ -323,10 +341,10 @@ def expected_value_difference(
     >>> from pymc_birl import envs
     >>> from pymc_birl.analysis.metrics import expected_value_difference
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
-    >>> expected_value_difference(np.array([0, 0]), mdp, [0.0, 1.0])  # never goes right
+    >>> expected_value_difference(mdp, np.array([0, 0]), [0.0, 1.0])  # never goes right
     1.0
     """
-    mdp = check_mdp(mdp)
+    mdp, policy = mdp_first("expected_value_difference", mdp, policy, "policy")
     pi = as_policy_matrix(mdp, policy)
     r = reward_matrix(mdp, true_reward)
     mu = start_distribution(mdp, initial_state_dist)
@@ -337,7 +355,7 @@ def expected_value_difference(
 
 
 def policy_loss(
-    policy: ArrayLike, mdp: TabularMDP, true_reward: ArrayLike, *, ord: float = 1
+    mdp: TabularMDP, policy: ArrayLike, true_reward: ArrayLike, *, ord: float = 1
 ) -> float:
     """Ramachandran & Amir's policy loss ``||V*_R - V^pi_R||_ord`` over states.
 
@@ -346,10 +364,11 @@ def policy_loss(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``policy_loss(policy, mdp, true_reward)`` still works, with a
+        ``FutureWarning``.)
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
         The policy to score.
-    mdp : TabularMDP
-        The MDP.
     true_reward : array_like
         Any reward :func:`pymc_birl.mdp.planning.reward_matrix` accepts.
     ord : float
@@ -366,10 +385,10 @@ def policy_loss(
     >>> from pymc_birl import envs
     >>> from pymc_birl.analysis.metrics import policy_loss
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
-    >>> policy_loss(np.array([0, 0]), mdp, [0.0, 1.0])  # V* = (1, 2), V^pi = (0, 1)
+    >>> policy_loss(mdp, np.array([0, 0]), [0.0, 1.0])  # V* = (1, 2), V^pi = (0, 1)
     2.0
     """
-    mdp = check_mdp(mdp)
+    mdp, policy = mdp_first("policy_loss", mdp, policy, "policy")
     pi = as_policy_matrix(mdp, policy)
     r = reward_matrix(mdp, true_reward)
     v_star, _ = _optimal_values(mdp, r)
@@ -379,8 +398,8 @@ def policy_loss(
 
 
 def expected_value_difference_draws(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     policy: ArrayLike,
     *,
     var_name: str = "reward",
@@ -392,10 +411,11 @@ def expected_value_difference_draws(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``expected_value_difference_draws(posterior, mdp, policy, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP.
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
         The policy to score.
     var_name, max_draws, rng
@@ -408,18 +428,18 @@ def expected_value_difference_draws(
     xarray.DataArray
         Dim ``draw`` (the flattened, possibly thinned samples).
     """
-    mdp = check_mdp(mdp)
+    mdp, posterior = mdp_first("expected_value_difference_draws", mdp, posterior, "posterior")
     pi = as_policy_matrix(mdp, policy)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=rng)
     mu = start_distribution(mdp, initial_state_dist)
-    evd = _evd_of_draws(draws, mdp, pi, mu)
+    evd = _evd_of_draws(mdp, draws, pi, mu)
     return xr.DataArray(
         evd, dims=("draw",), coords={"draw": np.arange(evd.size)}, name="expected_value_difference"
     )
 
 
-def _evd_of_draws(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray) -> np.ndarray:
-    v_pi = policy_values(draws, mdp, pi, mu)
+def _evd_of_draws(mdp: TabularMDP, draws: np.ndarray, pi: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    v_pi = policy_values(mdp, draws, pi, mu)
     v_star = np.empty(draws.shape[0])
     q = None
     for k, r in enumerate(draws):
@@ -429,8 +449,8 @@ def _evd_of_draws(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.nda
 
 
 def value_at_risk_bound(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     policy: ArrayLike,
     *,
     alpha: float = 0.95,
@@ -458,10 +478,11 @@ def value_at_risk_bound(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``value_at_risk_bound(posterior, mdp, policy, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP.
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
         The policy to bound.
     alpha : float
@@ -489,15 +510,15 @@ def value_at_risk_bound(
     >>> from pymc_birl.analysis.metrics import value_at_risk_bound
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
     >>> draws = np.array([[0.0, 1.0], [0.0, 2.0], [0.0, 3.0], [1.0, 0.0]])
-    >>> value_at_risk_bound(draws, mdp, np.array([1, 1]), alpha=0.75)  # 3 of 4 draws: 0 loss
+    >>> value_at_risk_bound(mdp, draws, np.array([1, 1]), alpha=0.75)  # 3 of 4 draws: 0 loss
     0.0
     """
-    mdp = check_mdp(mdp)
+    mdp, posterior = mdp_first("value_at_risk_bound", mdp, posterior, "posterior")
     alpha = check_alpha(alpha)
     pi = as_policy_matrix(mdp, policy)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=rng)
     mu = start_distribution(mdp, initial_state_dist)
-    evd = np.sort(_evd_of_draws(draws, mdp, pi, mu))
+    evd = np.sort(_evd_of_draws(mdp, draws, pi, mu))
     n = evd.size
     if delta is None:
         j = max(1, int(np.ceil(alpha * n - 1e-9)))
@@ -518,8 +539,8 @@ def value_at_risk_bound(
 
 
 def policy_value_draws(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     policy: ArrayLike,
     *,
     var_name: str = "reward",
@@ -531,10 +552,11 @@ def policy_value_draws(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``policy_value_draws(posterior, mdp, policy, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP.
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
         The policy to evaluate.
     var_name, max_draws, rng
@@ -553,14 +575,14 @@ def policy_value_draws(
     >>> from pymc_birl import envs
     >>> from pymc_birl.analysis.metrics import policy_value_draws
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
-    >>> policy_value_draws(np.array([[0.0, 1.0], [0.0, 2.0]]), mdp, np.array([1, 1])).values
+    >>> policy_value_draws(mdp, np.array([[0.0, 1.0], [0.0, 2.0]]), np.array([1, 1])).values
     array([1.5, 3. ])
     """
-    mdp = check_mdp(mdp)
+    mdp, posterior = mdp_first("policy_value_draws", mdp, posterior, "posterior")
     pi = as_policy_matrix(mdp, policy)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=rng)
     mu = start_distribution(mdp, initial_state_dist)
-    values = policy_values(draws, mdp, pi, mu)
+    values = policy_values(mdp, draws, pi, mu)
     return xr.DataArray(
         values, dims=("draw",), coords={"draw": np.arange(values.size)}, name="policy_value"
     )
@@ -584,19 +606,26 @@ def conditional_value_at_risk(values: ArrayLike, *, alpha: float) -> float:
     float
         ``CVaR_alpha`` of ``values``.
 
+    Raises
+    ------
+    ValueError
+        If ``values`` contains NaN: the worst fraction of values with some of them unknown
+        is unknown, and dropping them would move the tail.
+
     Examples
     --------
     >>> from pymc_birl.analysis.metrics import conditional_value_at_risk
     >>> conditional_value_at_risk([1.0, 2.0, 3.0, 10.0], alpha=0.5)
     1.5
     """
-    return cvar_of_values(np.asarray(values, dtype=float), alpha)
+    y = np.asarray(values, dtype=float).ravel()
+    return cvar_of_values(check_no_nan(y, "values", "conditional_value_at_risk"), alpha)
 
 
 # ---------------------------------------------------------------------- variance split
 def value_variance_decomposition(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     policy: ArrayLike,
     *,
     method: Literal["exact", "rollout"] = "exact",
@@ -627,10 +656,11 @@ def value_variance_decomposition(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``value_variance_decomposition(posterior, mdp, policy, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP.
     policy : DataArray (state, action), array_like (S, A) or (S,) of int
         The policy whose return is split.
     method : {"exact", "rollout"}
@@ -663,18 +693,18 @@ def value_variance_decomposition(
     >>> from pymc_birl.analysis.metrics import value_variance_decomposition
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
     >>> draws = np.array([[0.0, 1.0], [0.0, 3.0]])  # reward 1 or 3 in state 1
-    >>> out = value_variance_decomposition(draws, mdp, np.array([1, 1]))
+    >>> out = value_variance_decomposition(mdp, draws, np.array([1, 1]))
     >>> float(out["epistemic"]), float(out["aleatoric"])  # V = (1, 2) or (3, 6), mu uniform
     (2.25, 1.25)
     """
-    mdp = check_mdp(mdp)
+    mdp, posterior = mdp_first("value_variance_decomposition", mdp, posterior, "posterior")
     if method not in ("exact", "rollout"):
         raise ValueError(f"method must be 'exact' or 'rollout', got {method!r}")
     if method == "exact" and n_rollouts is not None:
         raise ValueError("n_rollouts is only used with method='rollout'")
     pi = as_policy_matrix(mdp, policy)
     gen = np.random.default_rng(rng)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=gen)
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=gen)
     mu = start_distribution(mdp, initial_state_dist)
     n_s, n_a = mdp.n_states, mdp.n_actions
     gamma = mdp.discount
@@ -768,8 +798,8 @@ def _discounted_visits(
 
 # ---------------------------------------------------------------------- posterior predictive
 def action_match_rate(
-    idata: InferenceData,
     mdp: TabularMDP,
+    idata: InferenceData,
     demonstrations: Demonstrations | None = None,
     *,
     var_name: str = "actions",
@@ -782,12 +812,13 @@ def action_match_rate(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``action_match_rate(idata, mdp, ...)`` still works, with a
+        ``FutureWarning``.)
     idata : arviz.InferenceData
         With ``posterior_predictive[var_name]`` (dims ``chain, draw, step``) and, unless
         ``demonstrations`` is given, ``observed_data[var_name]`` and
         ``constant_data["states"]`` (dim ``step``).
-    mdp : TabularMDP
-        The MDP.
     demonstrations : Demonstrations, optional
         The demonstrated states and actions (they take precedence over ``idata``'s).
     var_name : str
@@ -799,7 +830,7 @@ def action_match_rate(
         Dim ``state``; ``NaN`` in states without demonstrations. The coordinate ``n_steps``
         holds the number of demonstrated steps per state.
     """
-    mdp = check_mdp(mdp)
+    mdp, idata = mdp_first("action_match_rate", mdp, idata, "idata")
     groups = idata.groups() if callable(getattr(idata, "groups", None)) else []
     if "posterior_predictive" not in groups:
         raise ValueError(
@@ -835,5 +866,5 @@ def action_match_rate(
     sums = np.bincount(states, weights=per_step, minlength=mdp.n_states)
     with np.errstate(invalid="ignore", divide="ignore"):
         rate = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
-    out = state_dataarray(rate, mdp, name="action_match_rate")
+    out = state_dataarray(mdp, rate, name="action_match_rate")
     return out.assign_coords(n_steps=("state", counts))

@@ -3,7 +3,8 @@
 The gridworld plots (:func:`plot_reward_map`, :func:`plot_policy`,
 :func:`plot_action_match`) need an MDP whose ``state_labels`` are ``(row, col)`` pairs, as
 :func:`pymc_birl.mdp.envs.gridworld` makes; cells that are not states (walls) are drawn dark grey.
-Every function takes its data first, options by keyword only, draws on the given axes (or
+Every function takes the MDP first (where it needs one), then its data, options by keyword
+only, draws on the given axes (or
 new ones) and returns ``(fig, ax)``.
 """
 
@@ -29,6 +30,7 @@ from pymc_birl.analysis.metrics import action_match_rate
 from pymc_birl.analysis.policy import optimal_action_probabilities
 from pymc_birl.analysis.posterior import Posterior, reward_draws
 from pymc_birl.mdp import TabularMDP
+from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.mdp.planning import as_policy_matrix
 
@@ -225,8 +227,8 @@ def _hdi_width(draws: np.ndarray, prob: float) -> np.ndarray:
 
 # ---------------------------------------------------------------------- reward map
 def plot_reward_map(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     *,
     demonstrations: Demonstrations | None = None,
     uncertainty: Literal["sd", "hdi"] = "sd",
@@ -241,12 +243,12 @@ def plot_reward_map(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        A gridworld (``state_labels`` are ``(row, col)``). (The old order
+        ``plot_reward_map(posterior, mdp, ...)`` still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`. State-action rewards are averaged
-        over
-        actions for the map.
-    mdp : TabularMDP
-        A gridworld (``state_labels`` are ``(row, col)``).
+        over actions for the map.
     demonstrations : Demonstrations, optional
         Drawn over both panels, one line per trajectory (a dot marks its start).
     uncertainty : {"sd", "hdi"}
@@ -279,16 +281,17 @@ def plot_reward_map(
     >>> from pymc_birl.analysis.plots import plot_reward_map
     >>> mdp = envs.gridworld(3, 3)
     >>> draws = np.random.default_rng(0).normal(size=(50, 9))
-    >>> fig, axes = plot_reward_map(draws, mdp)
+    >>> fig, axes = plot_reward_map(mdp, draws)
     >>> [a.get_title() for a in axes]
     ['Posterior mean reward', 'Posterior sd']
     """
+    mdp, posterior = mdp_first("plot_reward_map", mdp, posterior, "posterior")
     if uncertainty not in ("sd", "hdi"):
         raise ValueError(f"uncertainty must be 'sd' or 'hdi', got {uncertainty!r}")
     if not 0.0 < float(hdi_prob) <= 1.0:
         raise ValueError(f"hdi_prob must lie in (0, 1], got {hdi_prob}")
     rows, cols, shape = _grid(mdp, "plot_reward_map")
-    draws = reward_draws(posterior, mdp, var_name=var_name).mean(axis=2)  # (n, S)
+    draws = reward_draws(mdp, posterior, var_name=var_name).mean(axis=2)  # (n, S)
     mean = draws.mean(axis=0)
     if uncertainty == "sd":
         spread = draws.std(axis=0, ddof=1) if draws.shape[0] > 1 else np.zeros(mdp.n_states)
@@ -360,8 +363,8 @@ def _is_policy(obj: object, mdp: TabularMDP) -> bool:
 
 
 def plot_policy(
-    policy_or_posterior: Posterior,
     mdp: TabularMDP,
+    policy_or_posterior: Posterior,
     *,
     background: ArrayLike | None = None,
     min_prob: float = 0.02,
@@ -379,17 +382,19 @@ def plot_policy(
 
     Parameters
     ----------
-    policy_or_posterior : DataArray (state, action), array (S, A) or (S,) of int, or posterior
-        A policy (what :mod:`pymc_birl.analysis.policy` returns; an ``(S, A)`` numpy array is read
-        as a
-        policy), or a posterior (InferenceData, Dataset, or draws of another shape), for which
-        the arrows show :func:`pymc_birl.analysis.policy.optimal_action_probabilities`, the
-        posterior
-        probability that each action is optimal. (For the posterior mean of a Boltzmann policy
-        recorded in the trace, pass ``idata.posterior["policy"].mean(("chain", "draw"))``.)
     mdp : TabularMDP
         A gridworld whose action labels name directions (``up``, ``down``, ``left``,
-        ``right``, or ``north``/``south``/``west``/``east``, and ``stay``/``noop``).
+        ``right``, or ``north``/``south``/``west``/``east``, and ``stay``/``noop``). (The
+        old order ``plot_policy(policy_or_posterior, mdp, ...)`` still works, with a
+        ``FutureWarning``.)
+    policy_or_posterior : DataArray (state, action), array (S, A) or (S,) of int, or posterior
+        A policy (what :mod:`pymc_birl.analysis.policy` returns; an ``(S, A)`` numpy array
+        is read as a policy), or a posterior (InferenceData, Dataset, or draws of another
+        shape), for which the arrows show
+        :func:`pymc_birl.analysis.policy.optimal_action_probabilities`, the posterior
+        probability that each action is optimal. (For the posterior mean of a Boltzmann
+        policy recorded in the trace, pass
+        ``idata.posterior["policy"].mean(("chain", "draw"))``.)
     background : array_like (S,), optional
         Values to colour the cells with (for example the posterior mean reward); colour limits
         are their min and max.
@@ -420,10 +425,13 @@ def plot_policy(
     >>> from pymc_birl import envs
     >>> from pymc_birl.analysis.plots import plot_policy
     >>> mdp = envs.gridworld(2, 2)
-    >>> fig, ax = plot_policy(np.array([3, 1, 3, 0]), mdp)  # right, down, right, up
+    >>> fig, ax = plot_policy(mdp, np.array([3, 1, 3, 0]))  # right, down, right, up
     >>> sum(isinstance(p, FancyArrow) for p in ax.patches)
     4
     """
+    mdp, policy_or_posterior = mdp_first(
+        "plot_policy", mdp, policy_or_posterior, "policy_or_posterior"
+    )
     rows, cols, shape = _grid(mdp, "plot_policy")
     moves = []
     for label in mdp.action_labels:
@@ -439,7 +447,7 @@ def plot_policy(
         title = "Policy"
     else:
         probs = optimal_action_probabilities(
-            policy_or_posterior, mdp, var_name=var_name, max_draws=max_draws
+            mdp, policy_or_posterior, var_name=var_name, max_draws=max_draws
         ).values
         title = "Posterior probability of the optimal action"
     fig, ax = _new_axes(ax, 1, (0.8 * shape[1] + 1.8, 0.8 * shape[0] + 0.8))
@@ -498,8 +506,8 @@ def plot_policy(
 
 # ---------------------------------------------------------------------- predictive checks
 def plot_action_match(
-    idata: InferenceData,
     mdp: TabularMDP,
+    idata: InferenceData,
     demonstrations: Demonstrations | None = None,
     *,
     var_name: str = "actions",
@@ -514,10 +522,11 @@ def plot_action_match(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        A gridworld. (The old order ``plot_action_match(idata, mdp, ...)`` still works, with
+        a ``FutureWarning``.)
     idata : arviz.InferenceData
         With a ``posterior_predictive`` group.
-    mdp : TabularMDP
-        A gridworld.
     demonstrations : Demonstrations, optional
         Default: ``idata.observed_data`` and ``idata.constant_data["states"]``.
     var_name : str
@@ -534,8 +543,9 @@ def plot_action_match(
     fig, ax
         The figure and the axes drawn on.
     """
+    mdp, idata = mdp_first("plot_action_match", mdp, idata, "idata")
     rows, cols, shape = _grid(mdp, "plot_action_match")
-    rate = action_match_rate(idata, mdp, demonstrations, var_name=var_name)
+    rate = action_match_rate(mdp, idata, demonstrations, var_name=var_name)
     values = rate.values
     fig, ax = _new_axes(ax, 1, (0.8 * shape[1] + 2.2, 0.8 * shape[0] + 0.8))
     im = _draw_cells(

@@ -1,8 +1,7 @@
 """Policies from a reward posterior: mean-reward, Bayes-optimal and risk-sensitive (CVaR).
 
-Every function takes the posterior (see :func:`pymc_birl.analysis.posterior.reward_draws` for what
-is
-accepted) and a :class:`~pymc_birl.TabularMDP`, and returns a policy as an
+Every function takes a :class:`~pymc_birl.TabularMDP` and then the posterior (see
+:func:`pymc_birl.analysis.posterior.reward_draws` for what is accepted), and returns a policy as an
 :class:`xarray.DataArray` with dims ``("state", "action")`` and the MDP's coordinates: entry
 ``(s, a)`` is the probability ``pi(a | s)`` of taking action ``a`` in state ``s``; rows sum to
 one. Scalars that describe the policy (its posterior expected value, its CVaR, solve times) are
@@ -27,7 +26,7 @@ import xarray as xr
 from numpy.typing import ArrayLike
 from scipy.optimize import OptimizeWarning, linprog
 
-from pymc_birl.analysis._checks import check_alpha, check_mdp
+from pymc_birl.analysis._checks import check_alpha
 from pymc_birl.analysis.posterior import (
     Posterior,
     cvar_of_values,
@@ -37,6 +36,7 @@ from pymc_birl.analysis.posterior import (
     start_distribution,
 )
 from pymc_birl.mdp import TabularMDP
+from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.planning import policy_iteration, state_action_occupancy
 
 __all__ = [
@@ -65,8 +65,8 @@ def _optimal_policy(mdp: TabularMDP, reward: np.ndarray) -> tuple[np.ndarray, np
 
 
 def mean_reward_policy(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     *,
     var_name: str = "reward",
     initial_state_dist: ArrayLike | None = None,
@@ -90,10 +90,11 @@ def mean_reward_policy(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP to act in. (The old order ``mean_reward_policy(posterior, mdp, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP to act in.
     var_name : str
         The posterior variable holding the reward (or feature weights).
     initial_state_dist : array_like (S,), optional
@@ -113,27 +114,27 @@ def mean_reward_policy(
     >>> from pymc_birl.analysis.policy import mean_reward_policy
     >>> mdp = envs.chain(3, slip=0.0)
     >>> draws = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 3.0]])  # two posterior draws
-    >>> pi = mean_reward_policy(draws, mdp)
+    >>> pi = mean_reward_policy(mdp, draws)
     >>> pi.dims, pi.argmax("action").values.tolist()  # always move right
     (('state', 'action'), [1, 1, 1])
     """
-    mdp = check_mdp(mdp)
-    draws = reward_draws(posterior, mdp, var_name=var_name)
+    mdp, posterior = mdp_first("mean_reward_policy", mdp, posterior, "posterior")
+    draws = reward_draws(mdp, posterior, var_name=var_name)
     mean_reward = draws.mean(axis=0)
     pi, _ = _optimal_policy(mdp, mean_reward)
     mu = start_distribution(mdp, initial_state_dist)
-    value = float(policy_values(mean_reward[None], mdp, pi, mu)[0])
+    value = float(policy_values(mdp, mean_reward[None], pi, mu)[0])
     return policy_dataarray(
-        pi,
         mdp,
+        pi,
         name="mean_reward_policy",
         attrs={"expected_value": value, "n_draws": int(draws.shape[0])},
     )
 
 
 def bayes_optimal_policy(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     *,
     var_name: str = "reward",
     max_draws: int | None = None,
@@ -152,10 +153,11 @@ def bayes_optimal_policy(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP to act in. (The old order ``bayes_optimal_policy(posterior, mdp, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP to act in.
     var_name, max_draws, rng
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
     initial_state_dist : array_like (S,), optional
@@ -175,29 +177,29 @@ def bayes_optimal_policy(
     >>> from pymc_birl.analysis.policy import bayes_optimal_policy
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
     >>> draws = np.array([[1.0, 0.0], [-3.0, 0.0]])  # state 0 is good or very bad
-    >>> pi = bayes_optimal_policy(draws, mdp)
+    >>> pi = bayes_optimal_policy(mdp, draws)
     >>> pi.argmax("action").values.tolist()  # go right, to the safe state 1
     [1, 1]
     >>> round(pi.attrs["expected_value"], 3)  # start uniform: -1 * 1/2 from state 0
     -0.5
     """
-    mdp = check_mdp(mdp)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    mdp, posterior = mdp_first("bayes_optimal_policy", mdp, posterior, "posterior")
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=rng)
     mean_reward = draws.mean(axis=0)
     pi, _ = _optimal_policy(mdp, mean_reward)
     mu = start_distribution(mdp, initial_state_dist)
-    value = float(policy_values(draws, mdp, pi, mu).mean())
+    value = float(policy_values(mdp, draws, pi, mu).mean())
     return policy_dataarray(
-        pi,
         mdp,
+        pi,
         name="bayes_optimal_policy",
         attrs={"expected_value": value, "n_draws": int(draws.shape[0])},
     )
 
 
 def optimal_action_probabilities(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     *,
     var_name: str = "reward",
     max_draws: int | None = None,
@@ -212,10 +214,11 @@ def optimal_action_probabilities(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP to act in. (The old order ``optimal_action_probabilities(posterior, mdp, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP to act in.
     var_name, max_draws, rng
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
     tie_tol : float
@@ -234,11 +237,11 @@ def optimal_action_probabilities(
     >>> from pymc_birl.analysis.policy import optimal_action_probabilities
     >>> mdp = envs.chain(2, slip=0.0)
     >>> draws = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 2.0]])
-    >>> optimal_action_probabilities(draws, mdp).sel(action="right").values.round(3).tolist()
+    >>> optimal_action_probabilities(mdp, draws).sel(action="right").values.round(3).tolist()
     [0.667, 0.667]
     """
-    mdp = check_mdp(mdp)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    mdp, posterior = mdp_first("optimal_action_probabilities", mdp, posterior, "posterior")
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=rng)
     votes = np.zeros((mdp.n_states, mdp.n_actions))
     q = None
     for r in draws:
@@ -247,8 +250,8 @@ def optimal_action_probabilities(
         tied = q >= best - tie_tol * max(1.0, float(np.abs(q).max()))
         votes += tied / tied.sum(axis=1, keepdims=True)
     return policy_dataarray(
-        votes / draws.shape[0],
         mdp,
+        votes / draws.shape[0],
         name="optimal_action_probability",
         attrs={"n_draws": int(draws.shape[0])},
     )
@@ -283,7 +286,7 @@ class _CVaRProblem:
     ``T_c`` is the continuation matrix (terminal rows zero), so ``R . u = mu @ V^pi_R``.
     """
 
-    def __init__(self, draws: np.ndarray, mdp: TabularMDP, mu: np.ndarray) -> None:
+    def __init__(self, mdp: TabularMDP, draws: np.ndarray, mu: np.ndarray) -> None:
         t0 = time.perf_counter()
         n, n_s, n_a = draws.shape
         self.mdp, self.mu, self.n = mdp, mu, n
@@ -363,7 +366,7 @@ class _CVaRProblem:
             active = np.union1d(active, new)
         u = u.reshape(self.n_s, self.n_a)
         pi = _policy_from_occupancy(u)
-        values = policy_values(self.flat.reshape(n, self.n_s, self.n_a), self.mdp, pi, self.mu)
+        values = policy_values(self.mdp, self.flat.reshape(n, self.n_s, self.n_a), pi, self.mu)
         var = float(x[self._columns()]) if active.size else float("nan")
         _log.info(
             "cvar_policy: %d states, %d draws (%d as constraints, %d rounds), %s: "
@@ -486,8 +489,8 @@ def _solution_attrs(sol: _CVaRSolution, alpha: float, lam: float, n: int) -> dic
 
 
 def cvar_policy(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     *,
     alpha: float,
     lam: float,
@@ -524,10 +527,11 @@ def cvar_policy(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP to act in. (The old order ``cvar_policy(posterior, mdp, ...)``
+        still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`pymc_birl.analysis.posterior.reward_draws`.
-    mdp : TabularMDP
-        The MDP to act in.
     alpha : float
         Risk level in ``[0, 1)``.
     lam : float
@@ -572,31 +576,31 @@ def cvar_policy(
     >>> from pymc_birl.analysis.policy import cvar_policy
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
     >>> draws = np.array([[1.0, 0.0]] * 9 + [[-5.0, 0.0]])  # state 0: usually good
-    >>> pi = cvar_policy(draws, mdp, alpha=0.9, lam=0.0)  # the worst 10 %: leave state 0
+    >>> pi = cvar_policy(mdp, draws, alpha=0.9, lam=0.0)  # the worst 10 %: leave state 0
     >>> pi.argmax("action").values.tolist(), round(pi.attrs["cvar"], 3)
     ([1, 1], -2.5)
-    >>> cvar_policy(draws, mdp, alpha=0.9, lam=1.0).argmax("action").values.tolist()
+    >>> cvar_policy(mdp, draws, alpha=0.9, lam=1.0).argmax("action").values.tolist()
     [0, 0]
     """
-    mdp = check_mdp(mdp)
+    mdp, posterior = mdp_first("cvar_policy", mdp, posterior, "posterior")
     alpha = check_alpha(alpha)
     lam = _check_lam(lam)
     method = _check_method(method)
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=rng)
     mu = start_distribution(mdp, initial_state_dist)
-    problem = _CVaRProblem(draws, mdp, mu)
+    problem = _CVaRProblem(mdp, draws, mu)
     active = _initial_active(problem, alpha) if lazy_constraints and lam < 1.0 else None
     sol = problem.solve(
         alpha, lam, active=active, lazy=lazy_constraints, method=method, options=options
     )
     return policy_dataarray(
-        sol.policy, mdp, name="cvar_policy", attrs=_solution_attrs(sol, alpha, lam, draws.shape[0])
+        mdp, sol.policy, name="cvar_policy", attrs=_solution_attrs(sol, alpha, lam, draws.shape[0])
     )
 
 
 def cvar_tradeoff(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     *,
     alpha: float,
     lams: ArrayLike | None = None,
@@ -612,9 +616,11 @@ def cvar_tradeoff(
 
     Parameters
     ----------
-    posterior, mdp, alpha, var_name, max_draws, rng, initial_state_dist, lazy_constraints,
+    mdp, posterior, alpha, var_name, max_draws, rng, initial_state_dist, lazy_constraints,
     method, options
-        As for :func:`cvar_policy`; the LP is built once and re-solved for each ``lam``.
+        As for :func:`cvar_policy`; the LP is built once and re-solved for each ``lam``. (The
+        old order ``cvar_tradeoff(posterior, mdp, ...)`` still works, with a
+        ``FutureWarning``.)
     lams : array_like, optional
         Weights of the expected value, each in ``[0, 1]`` (default ``0, 0.1, ..., 1``).
 
@@ -633,20 +639,20 @@ def cvar_tradeoff(
     >>> from pymc_birl.analysis.policy import cvar_tradeoff
     >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
     >>> draws = np.array([[1.0, 0.0]] * 9 + [[-5.0, 0.0]])
-    >>> curve = cvar_tradeoff(draws, mdp, alpha=0.9, lams=[0.0, 1.0])
+    >>> curve = cvar_tradeoff(mdp, draws, alpha=0.9, lams=[0.0, 1.0])
     >>> curve["expected_value"].values.round(3).tolist(), curve["cvar"].values.round(3).tolist()
     ([0.2, 0.6], [-2.5, -7.5])
     """
-    mdp = check_mdp(mdp)
+    mdp, posterior = mdp_first("cvar_tradeoff", mdp, posterior, "posterior")
     alpha = check_alpha(alpha)
     method = _check_method(method)
     grid = np.linspace(0.0, 1.0, 11) if lams is None else np.asarray(lams, dtype=float).ravel()
     if grid.size == 0:
         raise ValueError("lams must not be empty")
     grid = np.array([_check_lam(v) for v in grid])
-    draws = reward_draws(posterior, mdp, var_name=var_name, max_draws=max_draws, rng=rng)
+    draws = reward_draws(mdp, posterior, var_name=var_name, max_draws=max_draws, rng=rng)
     mu = start_distribution(mdp, initial_state_dist)
-    problem = _CVaRProblem(draws, mdp, mu)
+    problem = _CVaRProblem(mdp, draws, mu)
     active = _initial_active(problem, alpha) if lazy_constraints else None
     rows = []
     for lam in grid:

@@ -18,8 +18,9 @@ import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike
 
-from pymc_birl.analysis._checks import check_alpha, check_mdp
+from pymc_birl.analysis._checks import check_alpha, check_no_nan
 from pymc_birl.mdp import TabularMDP
+from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.planning import state_action_occupancy
 
 if TYPE_CHECKING:  # arviz is slow to import, and only the hints need it here
@@ -114,8 +115,8 @@ def _thin_index(
 
 
 def reward_draws(
-    posterior: Posterior,
     mdp: TabularMDP,
+    posterior: Posterior,
     *,
     var_name: str = "reward",
     max_draws: int | None = None,
@@ -125,6 +126,9 @@ def reward_draws(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP the rewards belong to. (The old order ``reward_draws(posterior, mdp)`` still
+        works, with a ``FutureWarning``.)
     posterior : InferenceData, xarray.Dataset, xarray.DataArray or array_like
         Where the draws live. For ``InferenceData`` and ``Dataset`` the variable
         ``var_name`` of the posterior is used. A ``DataArray`` may have the sample dims
@@ -135,8 +139,6 @@ def reward_draws(
         ``(n, S)``, ``(n, S, A)`` or ``(n, F)``) are read by shape, as
         :func:`pymc_birl.mdp.planning.reward_matrix` reads a single reward: a length that equals
         ``S`` is a state reward even when ``F == S``.
-    mdp : TabularMDP
-        The MDP the rewards belong to.
     var_name : str
         Name of the reward variable in the posterior.
     max_draws : int, optional
@@ -158,13 +160,13 @@ def reward_draws(
     >>> from pymc_birl import envs
     >>> from pymc_birl.analysis.posterior import reward_draws
     >>> mdp = envs.chain(3)
-    >>> draws = reward_draws(np.arange(12.0).reshape(4, 3), mdp, max_draws=2)
+    >>> draws = reward_draws(mdp, np.arange(12.0).reshape(4, 3), max_draws=2)
     >>> draws.shape
     (2, 3, 2)
     >>> draws[1, :, 0].tolist()  # the last draw, repeated over the two actions
     [9.0, 10.0, 11.0]
     """
-    mdp = check_mdp(mdp)
+    mdp, posterior = mdp_first("reward_draws", mdp, posterior, "posterior")
     data = _posterior_dataarray(posterior, var_name)
     if isinstance(data, xr.DataArray):
         values, dims = _flatten_dataarray(data)
@@ -224,7 +226,7 @@ def _to_state_action(
 
 
 def posterior_mean_reward(
-    posterior: Posterior, mdp: TabularMDP, *, var_name: str = "reward"
+    mdp: TabularMDP, posterior: Posterior, *, var_name: str = "reward"
 ) -> np.ndarray:
     """The posterior mean of the state-action reward, shape ``(S, A)``.
 
@@ -232,10 +234,11 @@ def posterior_mean_reward(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP the rewards belong to. (The old order ``posterior_mean_reward(posterior,
+        mdp)`` still works, with a ``FutureWarning``.)
     posterior : InferenceData, Dataset, DataArray or array_like
         See :func:`reward_draws`.
-    mdp : TabularMDP
-        The MDP the rewards belong to.
     var_name : str
         Name of the reward variable in the posterior.
 
@@ -249,16 +252,17 @@ def posterior_mean_reward(
     >>> import numpy as np
     >>> from pymc_birl import envs
     >>> from pymc_birl.analysis.posterior import posterior_mean_reward
-    >>> posterior_mean_reward(np.array([[0.0, 2.0], [2.0, 4.0]]), envs.chain(2))[:, 0].tolist()
+    >>> posterior_mean_reward(envs.chain(2), np.array([[0.0, 2.0], [2.0, 4.0]]))[:, 0].tolist()
     [1.0, 3.0]
     """
-    return reward_draws(posterior, mdp, var_name=var_name).mean(axis=0)
+    mdp, posterior = mdp_first("posterior_mean_reward", mdp, posterior, "posterior")
+    return reward_draws(mdp, posterior, var_name=var_name).mean(axis=0)
 
 
 # ---------------------------------------------------------------------- policies and xarray
 def policy_dataarray(
-    probs: ArrayLike,
     mdp: TabularMDP,
+    probs: ArrayLike,
     *,
     name: str = "policy",
     attrs: Mapping[str, Any] | None = None,
@@ -267,10 +271,11 @@ def policy_dataarray(
 
     Parameters
     ----------
+    mdp : TabularMDP
+        Gives the ``state`` and ``action`` coordinates. (The old order
+        ``policy_dataarray(probs, mdp)`` still works, with a ``FutureWarning``.)
     probs : array_like, shape (S, A)
         ``pi(a | s)``.
-    mdp : TabularMDP
-        Gives the ``state`` and ``action`` coordinates.
     name : str
         The DataArray's name.
     attrs : mapping, optional
@@ -280,7 +285,16 @@ def policy_dataarray(
     -------
     xarray.DataArray
         Float, dims ``("state", "action")``.
+
+    Examples
+    --------
+    >>> from pymc_birl import envs
+    >>> from pymc_birl.analysis.posterior import policy_dataarray
+    >>> pi = policy_dataarray(envs.chain(2), [[1.0, 0.0], [0.5, 0.5]])
+    >>> pi.dims, pi.sel(state=1).values.tolist()
+    (('state', 'action'), [0.5, 0.5])
     """
+    mdp, probs = mdp_first("policy_dataarray", mdp, probs, "probs")
     coords = mdp.coords()
     return xr.DataArray(
         np.asarray(probs, dtype=float),
@@ -292,16 +306,17 @@ def policy_dataarray(
 
 
 def state_dataarray(
-    values: ArrayLike, mdp: TabularMDP, *, name: str, attrs: Mapping[str, Any] | None = None
+    mdp: TabularMDP, values: ArrayLike, *, name: str, attrs: Mapping[str, Any] | None = None
 ) -> xr.DataArray:
     """Wrap an ``(S,)`` array as a DataArray with dim ``state``.
 
     Parameters
     ----------
+    mdp : TabularMDP
+        Gives the ``state`` coordinate. (The old order ``state_dataarray(values, mdp, ...)``
+        still works, with a ``FutureWarning``.)
     values : array_like, shape (S,)
         A value per state.
-    mdp : TabularMDP
-        Gives the ``state`` coordinate.
     name : str
         The DataArray's name.
     attrs : mapping, optional
@@ -311,7 +326,15 @@ def state_dataarray(
     -------
     xarray.DataArray
         Float, dim ``state``.
+
+    Examples
+    --------
+    >>> from pymc_birl import envs
+    >>> from pymc_birl.analysis.posterior import state_dataarray
+    >>> state_dataarray(envs.chain(3), [0.0, 1.0, 2.0], name="value").sel(state=2).item()
+    2.0
     """
+    mdp, values = mdp_first("state_dataarray", mdp, values, "values")
     return xr.DataArray(
         np.asarray(values, dtype=float),
         dims=("state",),
@@ -347,15 +370,16 @@ def start_distribution(mdp: TabularMDP, initial_state_dist: ArrayLike | None = N
 
 
 # ---------------------------------------------------------------------- values over draws
-def policy_values(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray) -> np.ndarray:
+def policy_values(mdp: TabularMDP, draws: np.ndarray, pi: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """``mu @ V^pi_{R_k}`` for every draw ``R_k`` of ``draws`` (n, S, A): one linear solve.
 
     Parameters
     ----------
+    mdp : TabularMDP
+        The MDP. (The old order ``policy_values(draws, mdp, pi, mu)`` still works, with a
+        ``FutureWarning``.)
     draws : ndarray, shape (n, S, A)
         State-action reward draws (as from :func:`reward_draws`).
-    mdp : TabularMDP
-        The MDP.
     pi : ndarray, shape (S, A)
         The policy's action probabilities.
     mu : ndarray, shape (S,)
@@ -365,7 +389,19 @@ def policy_values(draws: np.ndarray, mdp: TabularMDP, pi: np.ndarray, mu: np.nda
     -------
     ndarray, shape (n,)
         The policy's expected discounted return under each draw.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import envs
+    >>> from pymc_birl.analysis.posterior import policy_values, reward_draws
+    >>> mdp = envs.chain(2, slip=0.0, discount=0.5)
+    >>> draws = reward_draws(mdp, np.array([[0.0, 1.0], [0.0, 2.0]]))
+    >>> right = np.array([[0.0, 1.0], [0.0, 1.0]])  # always move right
+    >>> policy_values(mdp, draws, right, mdp.initial_state_dist).tolist()
+    [1.5, 3.0]
     """
+    mdp, draws = mdp_first("policy_values", mdp, draws, "draws")
     u = state_action_occupancy(mdp, pi, initial_state_dist=mu)
     return draws.reshape(draws.shape[0], -1) @ u.ravel()
 
@@ -390,6 +426,11 @@ def cvar_of_values(values: ArrayLike, alpha: float) -> float:
     float
         ``CVaR_alpha`` of ``values``.
 
+    Raises
+    ------
+    ValueError
+        If ``values`` is empty or contains NaN (a NaN is never dropped silently).
+
     Examples
     --------
     >>> from pymc_birl.analysis.posterior import cvar_of_values
@@ -399,7 +440,7 @@ def cvar_of_values(values: ArrayLike, alpha: float) -> float:
     2.5
     """
     alpha = check_alpha(alpha)
-    y = np.sort(np.asarray(values, dtype=float).ravel())
+    y = np.sort(check_no_nan(np.asarray(values, dtype=float).ravel(), "values", "cvar_of_values"))
     n = y.size
     if n == 0:
         raise ValueError("cvar_of_values: no values")

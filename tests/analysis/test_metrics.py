@@ -7,6 +7,7 @@ import itertools
 import arviz as az
 import numpy as np
 import pytest
+import xarray as xr
 from scipy import optimize, stats
 
 from pymc_birl import Demonstrations, TabularMDP, envs, simulate_demonstrations
@@ -172,16 +173,16 @@ def test_expected_value_difference_and_policy_loss(rng, seed):
     v_star = _v_star(cont, 0.9, truth)
     for pi in rng.dirichlet(np.ones(3), size=(6, 4)):
         gap = v_star - _v(cont, 0.9, pi, truth)
-        evd = expected_value_difference(pi, mdp, truth)
+        evd = expected_value_difference(mdp, pi, truth)
         assert evd >= 0.0
         assert evd == pytest.approx(mu @ gap, abs=1e-10)
         for ord in (1, 2, np.inf):
-            assert policy_loss(pi, mdp, truth, ord=ord) == pytest.approx(
+            assert policy_loss(mdp, pi, truth, ord=ord) == pytest.approx(
                 np.linalg.norm(gap, ord=ord), abs=1e-10
             )
     _, best = policy_iteration(mdp, truth, return_policy=True)
-    assert expected_value_difference(best, mdp, truth) == 0.0
-    assert policy_loss(best, mdp, truth) == 0.0
+    assert expected_value_difference(mdp, best, truth) == 0.0
+    assert policy_loss(mdp, best, truth) == 0.0
 
 
 def test_evd_draws_and_policy_values(rng):
@@ -189,8 +190,8 @@ def test_evd_draws_and_policy_values(rng):
     mu = mdp.initial_state_dist
     draws = rng.normal(size=(12, 3))
     pi = rng.dirichlet(np.ones(2), size=3)
-    evd = expected_value_difference_draws(draws, mdp, pi)
-    values = policy_value_draws(draws, mdp, pi)
+    evd = expected_value_difference_draws(mdp, draws, pi)
+    values = policy_value_draws(mdp, draws, pi)
     assert evd.dims == ("draw",) and values.dims == ("draw",)
     for k, r in enumerate(draws):
         r_sa = np.repeat(r[:, None], 2, axis=1)
@@ -202,6 +203,31 @@ def test_evd_draws_and_policy_values(rng):
 def test_conditional_value_at_risk():
     assert conditional_value_at_risk([5.0, 1.0, 2.0, 10.0], alpha=0.75) == 1.0
     assert conditional_value_at_risk([5.0, 1.0, 2.0, 10.0], alpha=0.0) == 4.5
+
+
+def test_conditional_value_at_risk_refuses_nan():
+    # A NaN used to sort last and drop out of the tail: CVaR_0.5 of (1, nan, 3, 2) was 1.5.
+    with pytest.raises(ValueError, match=r"conditional_value_at_risk: values contains 2 NaN"):
+        conditional_value_at_risk([[1.0, np.nan], [3.0, np.nan]], alpha=0.5)
+    with pytest.raises(ValueError, match="values contains 1 NaN value "):
+        conditional_value_at_risk([1.0, np.nan, 3.0, 2.0], alpha=0.5)
+
+
+def test_reward_distances_refuse_nan():
+    draws = np.array([[0.0, 1.0], [np.nan, 1.0], [2.0, 1.0]])
+    with pytest.raises(ValueError, match="reward_loss: posterior contains 1 NaN"):
+        reward_loss(draws, [1.0, 1.0], estimator="median")
+    with pytest.raises(ValueError, match="reward_loss: true_reward contains 1 NaN"):
+        reward_loss(draws[[0, 2]], [np.nan, 1.0])
+    with pytest.raises(ValueError, match="reward_loss: estimator contains 1 NaN"):
+        reward_loss(draws[[0, 2]], [1.0, 1.0], estimator=[np.nan, 1.0])
+    with pytest.raises(ValueError, match="normalized_reward_distance: reward contains 1 NaN"):
+        normalized_reward_distance([0.0, np.nan, 2.0], [0.0, 1.0, 2.0], method="standardize")
+    with pytest.raises(ValueError, match="normalized_reward_distance: true_reward contains"):
+        normalized_reward_distance([0.0, 1.0, 2.0], [0.0, 1.0, np.nan], method="pearson")
+    idata = az.from_dict(posterior={"reward": draws[None]})
+    with pytest.raises(ValueError, match="normalized_reward_distance: reward contains 1 NaN"):
+        normalized_reward_distance(idata, [0.0, 1.0])
 
 
 # ---------------------------------------------------------------------- VaR bound coverage
@@ -231,8 +257,8 @@ def test_value_at_risk_bound_coverage(rng):
     for _ in range(n_trials):
         draws = mean + sd * rng.standard_normal((n_draws, 3))
         truth = mean + sd * rng.standard_normal((1, 3))
-        bound = value_at_risk_bound(draws, mdp, pi, alpha=alpha)
-        bound_delta = value_at_risk_bound(draws, mdp, pi, alpha=alpha, delta=delta)
+        bound = value_at_risk_bound(mdp, draws, pi, alpha=alpha)
+        bound_delta = value_at_risk_bound(mdp, draws, pi, alpha=alpha, delta=delta)
         assert bound_delta >= bound
         hit += _evd_reference(mdp, cont, pi, truth)[0] <= bound
         hit_delta += bound_delta >= q_alpha
@@ -251,10 +277,10 @@ def test_value_at_risk_bound_needs_enough_draws(rng):
     mdp, _ = _tiny(1)
     with pytest.raises(ValueError, match="at least 44"):
         value_at_risk_bound(
-            rng.normal(size=(5, 3)), mdp, np.array([0, 1, 0]), delta=0.01, alpha=0.9
+            mdp, rng.normal(size=(5, 3)), np.array([0, 1, 0]), delta=0.01, alpha=0.9
         )
     with pytest.raises(ValueError, match="delta"):
-        value_at_risk_bound(rng.normal(size=(5, 3)), mdp, np.array([0, 1, 0]), delta=1.5)
+        value_at_risk_bound(mdp, rng.normal(size=(5, 3)), np.array([0, 1, 0]), delta=1.5)
 
 
 # ---------------------------------------------------------------------- variance decomposition
@@ -266,7 +292,7 @@ def test_exact_return_variance_matches_monte_carlo(rng):
     t = np.asarray(mdp.transition_matrix)
     pi = np.array([[0.3, 0.7], [0.5, 0.5], [1.0, 0.0]])
     draws = rng.normal(size=(3, 3, 2))  # state-action rewards
-    out = value_variance_decomposition(draws, mdp, pi)
+    out = value_variance_decomposition(mdp, draws, pi)
     g = _simulate_returns(t, mdp.terminal_mask, pi, mu, draws, 0.8, 200_000, rng)
     mc_mean, mc_var = g.mean(axis=0), g.var(axis=0)
     se_mean = np.sqrt(mc_var / g.shape[0])
@@ -283,19 +309,19 @@ def test_rollouts_agree_with_the_exact_variance(rng):
     mdp = envs.gridworld(3, 3, slip=0.3, discount=0.9, terminal_cells=[(2, 2)])
     pi = np.full((9, 4), 0.25)
     draws = rng.normal(size=(4, 9))
-    exact = value_variance_decomposition(draws, mdp, pi)
-    mc = value_variance_decomposition(draws, mdp, pi, method="rollout", n_rollouts=20_000, rng=1)
+    exact = value_variance_decomposition(mdp, draws, pi)
+    mc = value_variance_decomposition(mdp, draws, pi, method="rollout", n_rollouts=20_000, rng=1)
     assert mc.attrs["horizon"] == int(np.ceil(np.log(1e-6) / np.log(0.9)))
     np.testing.assert_allclose(mc["value"], exact["value"])  # E[G | R] is exact in both
     np.testing.assert_allclose(mc["return_variance"], exact["return_variance"], rtol=0.06)
     assert float(mc["aleatoric"]) == pytest.approx(float(exact["aleatoric"]), rel=0.05)
-    again = value_variance_decomposition(draws, mdp, pi, method="rollout", n_rollouts=500, rng=7)
-    same = value_variance_decomposition(draws, mdp, pi, method="rollout", n_rollouts=500, rng=7)
+    again = value_variance_decomposition(mdp, draws, pi, method="rollout", n_rollouts=500, rng=7)
+    same = value_variance_decomposition(mdp, draws, pi, method="rollout", n_rollouts=500, rng=7)
     assert float(again["aleatoric"]) == float(same["aleatoric"])
     with pytest.raises(ValueError, match="method"):
-        value_variance_decomposition(draws, mdp, pi, method="bootstrap")
+        value_variance_decomposition(mdp, draws, pi, method="bootstrap")
     with pytest.raises(ValueError, match="n_rollouts"):
-        value_variance_decomposition(draws, mdp, pi, n_rollouts=100)
+        value_variance_decomposition(mdp, draws, pi, n_rollouts=100)
 
 
 def _exact_posterior_draws(mdp, demos, hypotheses, beta, n_draws, rng):
@@ -324,12 +350,12 @@ def test_epistemic_part_shrinks_with_demonstrations_aleatoric_does_not(rng):
             mdp, truth, beta=3.0, n_trajectories=n_traj, horizon=10, rng=rng
         )
         draws = _exact_posterior_draws(mdp, demos, hypotheses, 3.0, 400, rng)
-        out = value_variance_decomposition(draws, mdp, pi)
+        out = value_variance_decomposition(mdp, draws, pi)
         aleatoric.append(float(out["aleatoric"]))
         epistemic.append(float(out["epistemic"]))
     assert epistemic[0] > epistemic[1] > epistemic[2]
     assert epistemic[2] < 0.1 * epistemic[0]
-    true_var = float(value_variance_decomposition(truth[None], mdp, pi)["aleatoric"])
+    true_var = float(value_variance_decomposition(mdp, truth[None], pi)["aleatoric"])
     assert true_var > 0
     assert aleatoric[2] == pytest.approx(true_var, rel=0.25)  # it tends to Var(G | R_true)
     assert min(aleatoric) > 0.3 * true_var
@@ -353,7 +379,7 @@ def test_action_match_rate(rng):
     demos = Demonstrations([0, 0, 1, 0, 1], [1, 0, 1, 1, 0])
     pp = rng.integers(0, 2, size=(2, 30, 5))
     idata = _predictive_idata(demos, pp)
-    rate = action_match_rate(idata, mdp)
+    rate = action_match_rate(mdp, idata)
     flat = pp.reshape(60, 5)
     for s in range(3):
         steps = [i for i in range(5) if demos.states[i] == s]
@@ -363,9 +389,44 @@ def test_action_match_rate(rng):
         ref = np.mean([np.mean(flat[:, i] == demos.actions[i]) for i in steps])
         assert rate.values[s] == pytest.approx(ref)
         assert rate["n_steps"].values[s] == len(steps)
-    from_demos = action_match_rate(idata, mdp, demos)
+    from_demos = action_match_rate(mdp, idata, demos)
     np.testing.assert_array_equal(from_demos.values, rate.values)
     with pytest.raises(ValueError, match="steps"):
-        action_match_rate(idata, mdp, Demonstrations([0, 1], [0, 1]))
+        action_match_rate(mdp, idata, Demonstrations([0, 1], [0, 1]))
     with pytest.raises(ValueError, match="posterior_predictive"):
-        action_match_rate(az.from_dict(posterior={"reward": np.zeros((1, 2, 3))}), mdp)
+        action_match_rate(mdp, az.from_dict(posterior={"reward": np.zeros((1, 2, 3))}))
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "expected_value_difference",
+        "policy_loss",
+        "expected_value_difference_draws",
+        "value_at_risk_bound",
+        "policy_value_draws",
+        "value_variance_decomposition",
+        "action_match_rate",
+    ],
+)
+def test_old_argument_order_warns_and_gives_the_same_result(rng, name):
+    mdp = envs.chain(3)
+    draws = rng.normal(size=(8, 3))
+    pi = np.array([1, 1, 0])
+    demos = Demonstrations([0, 0, 1, 2], [1, 0, 1, 1])
+    data, rest = {
+        "expected_value_difference": (pi, ([0.0, 0.0, 1.0],)),
+        "policy_loss": (pi, ([0.0, 0.0, 1.0],)),
+        "action_match_rate": (_predictive_idata(demos, rng.integers(0, 2, size=(1, 6, 4))), ()),
+    }.get(name, (draws, (pi,)))
+    function = globals()[name]
+    new = function(mdp, data, *rest)
+    with pytest.warns(FutureWarning, match=rf"call {name}\(mdp, ") as record:
+        old = function(data, mdp, *rest)
+    assert [w.filename for w in record if w.category is FutureWarning] == [__file__]
+    if isinstance(new, float):
+        assert new == old
+    else:
+        xr.testing.assert_identical(new, old)
+    with pytest.raises(TypeError, match="TabularMDP"):
+        function(data, data, *rest)

@@ -53,7 +53,7 @@ def test_reward_map_panels_and_colour_limits(rng):
     mdp = _grid_mdp()
     draws = rng.normal(size=(2, 30, mdp.n_states)) * np.linspace(0.1, 2, mdp.n_states)
     idata = az.from_dict(posterior={"reward": draws}, dims={"reward": ["state"]})
-    fig, axes = plot_reward_map(idata, mdp)
+    fig, axes = plot_reward_map(mdp, idata)
     _render(fig)
     assert len(axes) == 2
     flat = draws.reshape(60, -1)
@@ -72,7 +72,7 @@ def test_reward_map_hdi_and_demonstrations(rng):
     draws = rng.normal(size=(50, mdp.n_states, 4))  # state-action rewards: averaged
     demos = Demonstrations.from_trajectories([[(0, 3), (1, 3), (2, 1)], [(4, 1), (7, 1)], [(5, 0)]])
     fig, axes = plot_reward_map(
-        draws, mdp, demonstrations=demos, uncertainty="hdi", hdi_prob=0.8, annotate=False
+        mdp, draws, demonstrations=demos, uncertainty="hdi", hdi_prob=0.8, annotate=False
     )
     _render(fig)
     r = draws.mean(axis=2)
@@ -100,7 +100,7 @@ def test_policy_arrows_follow_the_probabilities():
     probs[:, 3] = 1.0  # right everywhere...
     probs[0] = [0.0, 0.25, 0.0, 0.75]  # ...except a split in state 0
     probs[1] = [0.01, 0.01, 0.01, 0.97]  # arrows below min_prob are not drawn
-    fig, ax = plot_policy(xr.DataArray(probs, dims=("state", "action")), mdp)
+    fig, ax = plot_policy(mdp, xr.DataArray(probs, dims=("state", "action")))
     _render(fig)
     arrows = [p for p in ax.patches if isinstance(p, FancyArrow)]
     assert len(arrows) == mdp.n_states + 1
@@ -118,7 +118,7 @@ def test_policy_from_posterior_and_background(rng):
     goal = np.zeros(6)
     goal[5] = 1.0
     draws = np.array([goal] * 3 + [np.roll(goal, -5)])  # the goal is (1, 2) or (0, 0)
-    fig, ax = plot_policy(draws, mdp, background=draws.mean(0))
+    fig, ax = plot_policy(mdp, draws, background=draws.mean(0))
     _render(fig)
     assert ax.get_title() == "Posterior probability of the optimal action"
     arrows = [p for p in ax.patches if isinstance(p, FancyArrow)]
@@ -135,7 +135,7 @@ def test_policy_stay_action_draws_a_dot():
     t[:, 0, :] = np.eye(2)  # stay
     t[0, 1, 1] = t[1, 1, 0] = 1.0  # right from (0, 0), left from (0, 1)
     mdp = TabularMDP(t, 0.9, state_labels=[(0, 0), (0, 1)], action_labels=["stay", "right"])
-    fig, ax = plot_policy(np.array([0, 1]), mdp)
+    fig, ax = plot_policy(mdp, np.array([0, 1]))
     _render(fig)
     assert sum(isinstance(p, Circle) for p in ax.patches) == 1
     assert sum(isinstance(p, FancyArrow) for p in ax.patches) == 1
@@ -143,13 +143,13 @@ def test_policy_stay_action_draws_a_dot():
 
 def test_gridworld_plots_need_row_col_labels():
     with pytest.raises(ValueError, match=r"\(row, col\)"):
-        plot_policy(np.array([0, 1, 0]), envs.chain(3))
+        plot_policy(envs.chain(3), np.array([0, 1, 0]))
     with pytest.raises(ValueError, match=r"\(row, col\)"):
-        plot_reward_map(np.zeros((4, 3)), envs.chain(3))
+        plot_reward_map(envs.chain(3), np.zeros((4, 3)))
     t = np.ones((1, 1, 1))
     odd = TabularMDP(t, 0.9, state_labels=[(0, 0)], action_labels=["jump"])
     with pytest.raises(ValueError, match="jump"):
-        plot_policy(np.array([0]), odd)
+        plot_policy(odd, np.array([0]))
 
 
 def test_action_match_map(rng):
@@ -164,7 +164,7 @@ def test_action_match_map(rng):
         constant_data={"states": demos.states},
         dims={"actions": ["step"], "states": ["step"], "reward": ["state"]},
     )
-    fig, ax = plot_action_match(idata, mdp)
+    fig, ax = plot_action_match(mdp, idata)
     _render(fig)
     flat = pp.reshape(40, 5)
     expected = np.full(mdp.n_states, np.nan)
@@ -200,9 +200,45 @@ def test_cvar_tradeoff_plot():
 def test_plots_draw_on_given_axes(rng):
     mdp = _grid_mdp()
     fig, axes = plt.subplots(1, 3)
-    out_fig, out_axes = plot_reward_map(rng.normal(size=(5, mdp.n_states)), mdp, ax=axes[:2])
+    out_fig, out_axes = plot_reward_map(mdp, rng.normal(size=(5, mdp.n_states)), ax=axes[:2])
     assert out_fig is fig and list(out_axes) == list(axes[:2])
-    _, ax = plot_policy(np.zeros(mdp.n_states, dtype=int), mdp, ax=axes[2])
+    _, ax = plot_policy(mdp, np.zeros(mdp.n_states, dtype=int), ax=axes[2])
     assert ax is axes[2]
     with pytest.raises(ValueError, match="sequence of 2"):
-        plot_reward_map(rng.normal(size=(5, mdp.n_states)), mdp, ax=axes[0])
+        plot_reward_map(mdp, rng.normal(size=(5, mdp.n_states)), ax=axes[0])
+
+
+def _action_idata(mdp, rng):
+    demos = Demonstrations([0, 3, 5], [3, 1, 0])
+    return az.from_dict(
+        posterior={"reward": np.zeros((1, 10, mdp.n_states))},
+        posterior_predictive={"actions": rng.integers(0, 4, size=(1, 10, 3))},
+        observed_data={"actions": demos.actions},
+        constant_data={"states": demos.states},
+        dims={"actions": ["step"], "states": ["step"], "reward": ["state"]},
+    )
+
+
+@pytest.mark.parametrize("name", ["plot_reward_map", "plot_policy", "plot_action_match"])
+def test_old_argument_order_warns_and_draws_the_same(rng, name):
+    mdp = _grid_mdp()
+    data = {
+        "plot_reward_map": rng.normal(size=(6, mdp.n_states)),
+        "plot_policy": rng.integers(0, mdp.n_actions, size=mdp.n_states),
+        "plot_action_match": _action_idata(mdp, rng),
+    }[name]
+    function = globals()[name]
+    new_fig, _ = function(mdp, data)
+    with pytest.warns(FutureWarning, match=rf"call {name}\(mdp, ") as record:
+        old_fig, _ = function(data, mdp)
+    assert [w.filename for w in record if w.category is FutureWarning] == [__file__]
+    for new_ax, old_ax in zip(new_fig.axes, old_fig.axes, strict=True):
+        assert new_ax.get_title() == old_ax.get_title()
+        assert len(new_ax.patches) == len(old_ax.patches)
+        for a, b in zip(_images(new_ax), _images(old_ax), strict=True):
+            np.testing.assert_array_equal(
+                np.ma.filled(a.get_array().astype(float), np.nan),
+                np.ma.filled(b.get_array().astype(float), np.nan),
+            )
+    with pytest.raises(TypeError, match="TabularMDP"):
+        function(data, data)

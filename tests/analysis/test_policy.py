@@ -7,6 +7,7 @@ import itertools
 import arviz as az
 import numpy as np
 import pytest
+import xarray as xr
 
 from pymc_birl import TabularMDP, envs
 from pymc_birl.analysis.policy import (
@@ -74,7 +75,7 @@ def test_bayes_optimal_is_best_by_brute_force(rng, seed):
     mdp, cont = _tiny(seed, terminal=[1], mu=mu)
     draws = rng.normal(size=(40, 3, 2))
     best = max((mu @ _values(cont, 0.9, pi, draws).T).mean() for pi in _deterministic(3, 2))
-    pi = bayes_optimal_policy(draws, mdp)
+    pi = bayes_optimal_policy(mdp, draws)
     assert pi.dims == ("state", "action")
     got = (mu @ _values(cont, 0.9, pi.values, draws).T).mean()
     assert got == pytest.approx(best, abs=1e-10)
@@ -101,8 +102,8 @@ def test_mean_reward_policy_for_feature_weights(rng):
     rewards = _sa(w.reshape(50, 2) @ phi.T, 2)
     mu = mdp.initial_state_dist
     best = max((mu @ _values(cont, 0.9, pi, rewards).T).mean() for pi in _deterministic(4, 2))
-    mean_pi = mean_reward_policy(idata, mdp)
-    bayes_pi = bayes_optimal_policy(idata, mdp)
+    mean_pi = mean_reward_policy(mdp, idata)
+    bayes_pi = bayes_optimal_policy(mdp, idata)
     for pi in (mean_pi, bayes_pi):
         assert (mu @ _values(cont, 0.9, pi.values, rewards).T).mean() == pytest.approx(best)
     assert mean_pi.attrs["expected_value"] == pytest.approx(best)
@@ -116,10 +117,10 @@ def test_optimal_action_probabilities_count_draws(rng):
     for r in draws:
         vals = [_values(cont, 0.9, pi, r[None])[0] for pi in policies]
         votes += policies[int(np.argmax([v.sum() for v in vals]))]
-    got = optimal_action_probabilities(draws, mdp)
+    got = optimal_action_probabilities(mdp, draws)
     np.testing.assert_allclose(got.values, votes / 25)
     # ties split the vote: a reward that makes every action equally good
-    tied = optimal_action_probabilities(np.zeros((2, 3)), mdp)
+    tied = optimal_action_probabilities(mdp, np.zeros((2, 3)))
     np.testing.assert_allclose(tied.values, 0.5)
 
 
@@ -135,7 +136,7 @@ def test_cvar_policy_beats_every_deterministic_policy(rng, seed, alpha, lam):
     det = max(
         _objective(mu @ _values(cont, 0.9, pi, draws).T, alpha, lam) for pi in _deterministic(3, 2)
     )
-    pi = cvar_policy(draws, mdp, alpha=alpha, lam=lam)
+    pi = cvar_policy(mdp, draws, alpha=alpha, lam=lam)
     np.testing.assert_allclose(pi.values.sum(axis=1), 1.0)
     values = mu @ _values(cont, 0.9, pi.values, draws).T
     got = _objective(values, alpha, lam)
@@ -154,7 +155,7 @@ def test_randomising_helps_cvar():
     t = np.ones((1, 2, 1))
     mdp = TabularMDP(t, 0.9)
     draws = np.array([[[1.0, 0.0]], [[0.0, 1.0]]])
-    pi = cvar_policy(draws, mdp, alpha=0.5, lam=0.0)
+    pi = cvar_policy(mdp, draws, alpha=0.5, lam=0.0)
     np.testing.assert_allclose(pi.values, [[0.5, 0.5]], atol=1e-8)
     assert pi.attrs["cvar"] == pytest.approx(5.0)  # 0.5 / (1 - 0.9); deterministic gives 0
 
@@ -164,7 +165,7 @@ def test_lam_one_recovers_the_bayes_optimal_value(rng):
     draws = rng.normal(size=(20, 4, 3))
     mu = mdp.initial_state_dist
     best = max((mu @ _values(cont, 0.9, pi, draws).T).mean() for pi in _deterministic(4, 3))
-    pi = cvar_policy(draws, mdp, alpha=0.95, lam=1.0)
+    pi = cvar_policy(mdp, draws, alpha=0.95, lam=1.0)
     assert pi.attrs["expected_value"] == pytest.approx(best, abs=1e-9)
     assert pi.attrs["lp_objective"] == pytest.approx(best, abs=1e-7)
 
@@ -173,12 +174,12 @@ def test_lazy_constraints_give_the_full_lp_optimum(rng):
     mdp = envs.gridworld(5, 6, slip=0.2, discount=0.9)
     draws = rng.normal(size=mdp.n_states) + rng.normal(size=(120, mdp.n_states))
     for alpha in (0.95, 0.7):
-        lazy = cvar_policy(draws, mdp, alpha=alpha, lam=0.3)
-        full = cvar_policy(draws, mdp, alpha=alpha, lam=0.3, lazy_constraints=False)
+        lazy = cvar_policy(mdp, draws, alpha=alpha, lam=0.3)
+        full = cvar_policy(mdp, draws, alpha=alpha, lam=0.3, lazy_constraints=False)
         assert lazy.attrs["objective"] == pytest.approx(full.attrs["objective"], abs=1e-8)
         assert full.attrs["n_draw_constraints"] == 120
         assert lazy.attrs["n_draw_constraints"] < 120
-    ipm = cvar_policy(draws, mdp, alpha=0.7, lam=0.3, method="highs-ipm")
+    ipm = cvar_policy(mdp, draws, alpha=0.7, lam=0.3, method="highs-ipm")
     assert ipm.attrs["objective"] == pytest.approx(full.attrs["objective"], abs=1e-8)
 
 
@@ -189,7 +190,7 @@ def test_state_action_rewards_and_start_distribution(rng):
     det = max(
         _objective(mu @ _values(cont, 0.9, pi, draws).T, 0.8, 0.4) for pi in _deterministic(3, 3)
     )
-    pi = cvar_policy(draws, mdp, alpha=0.8, lam=0.4, initial_state_dist=mu)
+    pi = cvar_policy(mdp, draws, alpha=0.8, lam=0.4, initial_state_dist=mu)
     got = _objective(mu @ _values(cont, 0.9, pi.values, draws).T, 0.8, 0.4)
     assert got >= det - 1e-8
     assert pi.attrs["lp_objective"] == pytest.approx(got, abs=1e-7)
@@ -206,7 +207,7 @@ def test_state_action_rewards_and_start_distribution(rng):
 )
 def test_cvar_policy_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        cvar_policy(np.zeros((3, 2)), envs.chain(2), **kwargs)
+        cvar_policy(envs.chain(2), np.zeros((3, 2)), **kwargs)
 
 
 # ---------------------------------------------------------------------- robustness story
@@ -253,8 +254,8 @@ def _occupancy(mdp, pi):
 
 def test_cvar_policy_goes_around_the_uncertain_region():
     mdp, idata, draws, region = risky_shortcut()
-    mean_pi = mean_reward_policy(idata, mdp)
-    robust = cvar_policy(idata, mdp, alpha=0.9, lam=0.0)
+    mean_pi = mean_reward_policy(mdp, idata)
+    robust = cvar_policy(mdp, idata, alpha=0.9, lam=0.0)
     mean_occ = _occupancy(mdp, mean_pi.values)[region].sum()
     robust_occ = _occupancy(mdp, robust.values)[region].sum()
     assert mean_occ > 3.0  # the mean-reward policy takes the shortcut...
@@ -272,12 +273,40 @@ def test_cvar_policy_goes_around_the_uncertain_region():
 def test_tradeoff_curve_is_monotone():
     mdp, idata, draws, _ = risky_shortcut()
     lams = np.linspace(0.0, 1.0, 6)
-    curve = cvar_tradeoff(idata, mdp, alpha=0.9, lams=lams)
+    curve = cvar_tradeoff(mdp, idata, alpha=0.9, lams=lams)
     assert curve["policy"].dims == ("lam", "state", "action")
     ev, cv = curve["expected_value"].values, curve["cvar"].values
     assert np.all(np.diff(ev) >= -1e-9) and np.all(np.diff(cv) <= 1e-9)
     assert ev[-1] > ev[0] and cv[0] > cv[-1]
     for lam in (0.0, 1.0):  # each point is the cvar_policy of its lam
-        single = cvar_policy(idata, mdp, alpha=0.9, lam=lam)
+        single = cvar_policy(mdp, idata, alpha=0.9, lam=lam)
         got = curve.sel(lam=lam)
         assert float(got["objective"]) == pytest.approx(single.attrs["objective"], abs=1e-8)
+
+
+@pytest.mark.parametrize(
+    "name, kwargs",
+    [
+        ("mean_reward_policy", {}),
+        ("bayes_optimal_policy", {"max_draws": 5}),
+        ("optimal_action_probabilities", {}),
+        ("cvar_policy", {"alpha": 0.8, "lam": 0.5}),
+        ("cvar_tradeoff", {"alpha": 0.8, "lams": [0.0, 1.0]}),
+    ],
+)
+def test_old_argument_order_warns_and_gives_the_same_result(rng, name, kwargs):
+    mdp = envs.chain(3)
+    draws = rng.normal(size=(10, 3))
+    function = globals()[name]
+    new = function(mdp, draws, **kwargs)
+    with pytest.warns(FutureWarning, match=rf"call {name}\(mdp, posterior") as record:
+        old = function(draws, mdp, **kwargs)
+    assert [w.filename for w in record if w.category is FutureWarning] == [__file__]
+    timings = ("build_time", "solve_time")
+    for out in (new, old):
+        out.attrs = {k: v for k, v in out.attrs.items() if k not in timings}
+        if "solve_time" in getattr(out, "data_vars", ()):
+            out["solve_time"] = out["solve_time"] * 0.0
+    xr.testing.assert_identical(new, old)
+    with pytest.raises(TypeError, match="TabularMDP"):
+        function(draws, draws, **kwargs)

@@ -15,6 +15,7 @@ from pymc_birl.analysis.posterior import (
     posterior_mean_reward,
     reward_draws,
     start_distribution,
+    state_dataarray,
 )
 from pymc_birl.mdp.planning import as_policy_matrix
 
@@ -33,7 +34,7 @@ def test_state_reward_idata_flattens_chains_and_repeats_actions(rng):
     mdp = _mdp()
     values = rng.normal(size=(2, 5, 4))  # chain, draw, state
     idata = _idata(values, ["state"], {"state": list(range(4))})
-    out = reward_draws(idata, mdp)
+    out = reward_draws(mdp, idata)
     assert out.shape == (10, 4, 3)
     expected = values.reshape(10, 4)  # chain 0's draws first
     for a in range(3):
@@ -44,10 +45,10 @@ def test_state_action_dims_in_any_order(rng):
     mdp = _mdp()
     values = rng.normal(size=(1, 6, 3, 4))  # chain, draw, action, state
     da = xr.DataArray(values, dims=("chain", "draw", "action", "state"))
-    out = reward_draws(da, mdp)
+    out = reward_draws(mdp, da)
     np.testing.assert_array_equal(out, np.swapaxes(values[0], 1, 2))
     ds = xr.Dataset({"r": da})
-    np.testing.assert_array_equal(reward_draws(ds, mdp, var_name="r"), out)
+    np.testing.assert_array_equal(reward_draws(mdp, ds, var_name="r"), out)
 
 
 def test_feature_weights_become_rewards(rng):
@@ -55,18 +56,18 @@ def test_feature_weights_become_rewards(rng):
     mdp = _mdp(features=phi)
     w = rng.normal(size=(3, 7, 2))
     idata = _idata(w, ["feature"], {"feature": [0, 1]})
-    out = reward_draws(idata, mdp)
+    out = reward_draws(mdp, idata)
     ref = np.array([[phi @ wk for _ in range(3)] for wk in w.reshape(21, 2)])  # (n, A, S)
     np.testing.assert_allclose(out, np.swapaxes(ref, 1, 2))
     # a plain array of weights is recognised by its length (F != S)
-    np.testing.assert_allclose(reward_draws(w.reshape(21, 2), mdp), out)
+    np.testing.assert_allclose(reward_draws(mdp, w.reshape(21, 2)), out)
 
 
 def test_state_action_features(rng):
     phi = rng.normal(size=(4, 3, 5))
     mdp = _mdp(features=phi)
     w = rng.normal(size=(6, 5))
-    out = reward_draws(w, mdp)
+    out = reward_draws(mdp, w)
     for k in range(6):
         np.testing.assert_allclose(out[k], phi @ w[k])
 
@@ -76,25 +77,25 @@ def test_extracted_sample_dim_and_numpy_arrays(rng):
     values = rng.normal(size=(2, 5, 4))
     idata = _idata(values, ["state"], {"state": list(range(4))})
     sample = az.extract(idata, var_names="reward")  # dims (state, sample)
-    out = reward_draws(sample, mdp)
+    out = reward_draws(mdp, sample)
     assert out.shape == (10, 4, 3)
     np.testing.assert_array_equal(np.sort(out[:, :, 0], axis=0), np.sort(values.reshape(10, 4), 0))
     sa = rng.normal(size=(5, 4, 3))
-    np.testing.assert_array_equal(reward_draws(sa, mdp), sa)
-    np.testing.assert_array_equal(reward_draws(sa.tolist(), mdp), sa)
+    np.testing.assert_array_equal(reward_draws(mdp, sa), sa)
+    np.testing.assert_array_equal(reward_draws(mdp, sa.tolist()), sa)
 
 
 def test_max_draws_thins_evenly_or_at_random(rng):
     mdp = _mdp()
     values = np.arange(40.0).reshape(10, 4)  # draw k has values 4k..4k+3
-    even = reward_draws(values, mdp, max_draws=4)
+    even = reward_draws(mdp, values, max_draws=4)
     np.testing.assert_array_equal(even[:, 0, 0] / 4, [0, 3, 6, 9])
-    picked = reward_draws(values, mdp, max_draws=4, rng=1)[:, 0, 0] / 4
+    picked = reward_draws(mdp, values, max_draws=4, rng=1)[:, 0, 0] / 4
     assert picked.size == 4 and np.all(np.diff(picked) > 0)
     np.testing.assert_array_equal(
-        picked, reward_draws(values, mdp, max_draws=4, rng=1)[:, 0, 0] / 4
+        picked, reward_draws(mdp, values, max_draws=4, rng=1)[:, 0, 0] / 4
     )
-    assert reward_draws(values, mdp, max_draws=50).shape[0] == 10
+    assert reward_draws(mdp, values, max_draws=50).shape[0] == 10
 
 
 @pytest.mark.parametrize(
@@ -111,34 +112,34 @@ def test_max_draws_thins_evenly_or_at_random(rng):
 )
 def test_clear_errors(posterior, kwargs, error, match):
     with pytest.raises(error, match=match):
-        reward_draws(posterior, _mdp(), **kwargs)
+        reward_draws(_mdp(), posterior, **kwargs)
 
 
 def test_missing_variable_and_group_are_named(rng):
     mdp = _mdp()
     idata = _idata(rng.normal(size=(1, 3, 4)), ["state"], {"state": list(range(4))})
     with pytest.raises(KeyError, match="'weights'"):
-        reward_draws(idata, mdp, var_name="weights")
+        reward_draws(mdp, idata, var_name="weights")
     with pytest.raises(ValueError, match="'posterior' group"):
-        reward_draws(az.from_dict(observed_data={"x": np.zeros(3)}), mdp)
+        reward_draws(mdp, az.from_dict(observed_data={"x": np.zeros(3)}))
     with pytest.raises(TypeError, match="TabularMDP"):
-        reward_draws(np.zeros((2, 4)), "mdp")
+        reward_draws("mdp", np.zeros((2, 4)))
     named = xr.DataArray(np.zeros((1, 3, 5)), dims=("chain", "draw", "state"))
     with pytest.raises(ValueError, match="dims"):
-        reward_draws(named, mdp)
+        reward_draws(mdp, named)
 
 
 def test_posterior_mean_reward(rng):
     mdp = _mdp()
     values = rng.normal(size=(8, 4))
-    np.testing.assert_allclose(posterior_mean_reward(values, mdp)[:, 1], values.mean(0))
+    np.testing.assert_allclose(posterior_mean_reward(mdp, values)[:, 1], values.mean(0))
 
 
 def test_as_policy_matrix_and_dataarray():
     mdp = envs.chain(3)
     np.testing.assert_array_equal(as_policy_matrix(mdp, np.array([1, 0, 1]))[:, 1], [1, 0, 1])
     probs = np.array([[0.2, 0.8], [1.0, 0.0], [0.5, 0.5]])
-    da = policy_dataarray(probs, mdp)
+    da = policy_dataarray(mdp, probs)
     assert da.dims == ("state", "action") and list(da["action"].values) == ["left", "right"]
     np.testing.assert_array_equal(as_policy_matrix(mdp, da.transpose("action", "state")), probs)
     with pytest.raises(ValueError, match="sums to"):
@@ -181,4 +182,43 @@ def test_policy_values_match_direct_solves(rng):
     t = np.asarray(mdp.transition_matrix)
     p = np.einsum("sa,sat->st", pi, t)
     ref = [mu @ np.linalg.solve(np.eye(5) - 0.9 * p, (pi * r).sum(1)) for r in draws]
-    np.testing.assert_allclose(policy_values(draws, mdp, pi, mu), ref, rtol=1e-10)
+    np.testing.assert_allclose(policy_values(mdp, draws, pi, mu), ref, rtol=1e-10)
+
+
+def test_cvar_of_values_refuses_nan():
+    # A NaN used to sort last and drop out of the tail: CVaR_0.5 of (1, nan, 3, 2) was 1.5.
+    with pytest.raises(ValueError, match=r"cvar_of_values: values contains 1 NaN value \(of 4\)"):
+        cvar_of_values([1.0, np.nan, 3.0, 2.0], 0.5)
+
+
+def _old_and_new(function, mdp, data, *rest, **kwargs):
+    new = function(mdp, data, *rest, **kwargs)
+    with pytest.warns(FutureWarning, match=rf"call {function.__name__}\(mdp, ") as record:
+        old = function(data, mdp, *rest, **kwargs)
+    assert [w.filename for w in record if w.category is FutureWarning] == [__file__]
+    return new, old
+
+
+@pytest.mark.parametrize(
+    "function, data, rest, kwargs",
+    [
+        (reward_draws, np.arange(12.0).reshape(3, 4), (), {"max_draws": 2}),
+        (posterior_mean_reward, np.arange(12.0).reshape(3, 4), (), {}),
+        (policy_dataarray, np.full((4, 3), 1.0 / 3.0), (), {"name": "pi"}),
+        (state_dataarray, np.arange(4.0), (), {"name": "v"}),
+        (
+            policy_values,
+            np.arange(24.0).reshape(2, 4, 3),
+            (np.full((4, 3), 1.0 / 3.0), np.full(4, 0.25)),
+            {},
+        ),
+    ],
+)
+def test_old_argument_order_warns_and_gives_the_same_result(function, data, rest, kwargs):
+    new, old = _old_and_new(function, _mdp(), data, *rest, **kwargs)
+    if isinstance(new, xr.DataArray):
+        xr.testing.assert_identical(new, old)
+    else:
+        np.testing.assert_array_equal(new, old)
+    with pytest.raises(TypeError, match="TabularMDP"):
+        function(data, data, *rest, **kwargs)
