@@ -212,7 +212,6 @@ def _q_star_draws(mdp: TabularMDP, rewards: np.ndarray) -> np.ndarray:
     t2 = t3.reshape(n_s * n_a, n_s)
     gamma = mdp.discount
     rows = np.arange(n_s)
-    eye = np.eye(n_s)
     # warm start: every draw's first policy is greedy in its reward plus the discounted
     # optimal values of the mean reward, usually a few improvements from its optimum
     v_mean = policy_iteration(mdp, rewards.mean(axis=0)).max(axis=1)
@@ -225,9 +224,11 @@ def _q_star_draws(mdp: TabularMDP, rewards: np.ndarray) -> np.ndarray:
         for _ in range(_MAX_ITER):
             acts = actions[active]
             ra = r[active]
-            p = t3[rows[None, :], acts]  # (m, S, S)
+            m = t3[rows[None, :], acts]  # (m, S, S): P_pi of each draw, made I - gamma P_pi
+            m *= -gamma
+            m.reshape(m.shape[0], -1)[:, :: n_s + 1] += 1.0
             r_pi = np.take_along_axis(ra, acts[:, :, None], axis=2)
-            v = np.linalg.solve(eye - gamma * p, r_pi)[:, :, 0]
+            v = np.linalg.solve(m, r_pi)[:, :, 0]
             q = ra + gamma * (t2 @ v.T).T.reshape(-1, n_s, n_a)
             # Howard's improvement with policy_iteration's tie slack, per draw
             best = np.argmax(q, axis=2)
@@ -262,12 +263,16 @@ def _soft_q_draws(mdp: TabularMDP, rewards: np.ndarray, beta: np.ndarray) -> np.
     t3 = _dense_continuation(mdp)
     t2 = t3.reshape(n_s * n_a, n_s)
     gamma = mdp.discount
-    eye = np.eye(n_s)
+    # warm start: the soft values of the mean reward at the median beta, a few Newton steps
+    # from each draw's fixed point where the posterior is concentrated
+    b_mean = float(np.median(beta))
+    q_mean = soft_policy_iteration(mdp, rewards.mean(axis=0), beta=b_mean)
+    v_start = logsumexp(b_mean * q_mean, axis=1) / b_mean
     out = np.empty_like(rewards)
     for part in _chunks(n, n_s):
         r, b = rewards[part], beta[part][:, None, None]
         m = r.shape[0]
-        v = np.zeros((m, n_s))
+        v = np.tile(v_start, (m, 1))
         last = np.full(m, np.inf)
         active = np.arange(m)
         for _ in range(_MAX_ITER):
@@ -289,7 +294,9 @@ def _soft_q_draws(mdp: TabularMDP, rewards: np.ndarray, beta: np.ndarray) -> np.
             pi = np.exp(ba * q - (ba[:, :, 0] * v_new)[:, :, None])
             p = np.einsum("msa,sat->mst", pi, t3)
             rhs = v_new - gamma * np.einsum("mst,mt->ms", p, va)
-            v[active] = np.linalg.solve(eye - gamma * p, rhs[:, :, None])[:, :, 0]
+            p *= -gamma  # I - gamma P_pi, in place
+            p.reshape(p.shape[0], -1)[:, :: n_s + 1] += 1.0
+            v[active] = np.linalg.solve(p, rhs[:, :, None])[:, :, 0]
         else:
             raise ConvergenceError(
                 f"soft policy iteration did not converge in {_MAX_ITER} iterations for some draws"
