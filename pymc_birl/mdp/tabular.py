@@ -558,7 +558,9 @@ def _check_choice(value: Any, name: str, allowed: Sequence[str]) -> str:
 def _real_array(values: Any, name: str) -> np.ndarray:
     """``values`` as a float array; complex, string and other non-numeric input is refused."""
     arr = np.asarray(values)
-    if np.iscomplexobj(arr):
+    # strings are refused even when they spell numbers ("0.5"): a table read as text is a
+    # bug to report, not to convert; an object array of numbers is converted
+    if np.iscomplexobj(arr) or arr.dtype.kind in "USVMm":
         raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
     if arr.dtype.kind not in "biuf":
         try:
@@ -623,7 +625,7 @@ def _check_transitions(t: Any) -> tuple[Any, int, int, bool]:
             raw = np.asarray(t)
             in_dtype = raw.dtype
             _probability_dtype(in_dtype, "transition_matrix")
-            if in_dtype.kind not in "biuf":
+            if in_dtype.kind not in "biufO":
                 raise TypeError
             t = np.array(raw, dtype=float)
         except (TypeError, ValueError):
@@ -695,9 +697,7 @@ def _check_initial(dist: Any, n_states: int, terminal: np.ndarray) -> np.ndarray
         return read_only_copy(dist.astype(float))
     raw = np.asarray(dist)
     _probability_dtype(raw.dtype, "initial_state_dist")
-    if raw.dtype.kind not in "biuf":
-        raise TypeError(f"initial_state_dist must hold real numbers, got dtype {raw.dtype}")
-    dist = raw.astype(float)
+    dist = _real_array(raw, "initial_state_dist")
     if dist.shape != (n_states,):
         raise ValueError(f"initial_state_dist must have shape ({n_states},), got {dist.shape}")
     if not np.all(np.isfinite(dist)) or np.any(dist < 0):

@@ -263,3 +263,13 @@ def test_complex_rewards_are_rejected():
         P.value_iteration(envs.chain(3), np.zeros(3) + 1j)
     with pytest.raises(TypeError, match="reward"):
         P.reward_matrix(envs.chain(3), ["a", "b", "c"])
+
+
+def test_numeric_strings_are_not_numbers():
+    # found by tests/mdp/test_properties.py: "0.5" was converted silently
+    with pytest.raises(TypeError, match="reward"):
+        P.policy_iteration(envs.chain(3), np.array(["0.1", "0.2", "0.3"]))
+    with pytest.raises(TypeError, match="feature_matrix"):
+        TabularMDP(np.full((2, 1, 2), 0.5), 0.9, feature_matrix=np.array([["1"], ["2"]]))
+    with pytest.raises(TypeError, match="initial_state_dist"):
+        TabularMDP(np.full((2, 1, 2), 0.5), 0.9, initial_state_dist=np.array(["0.5", "0.5"]))
