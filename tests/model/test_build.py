@@ -330,3 +330,24 @@ def test_bad_inputs(tiny):
         build_birl_model(mdp, demos, prior_scale=0.0)
     with pytest.raises(ValueError, match="deterministics must be among"):
         build_birl_model(mdp, demos, deterministics=("value",))
+
+
+@pytest.mark.parametrize("mode", [None, "NUMBA"], ids=["C", "NUMBA"])
+def test_set_data_out_of_range_states_raise_at_logp(tiny, mode):
+    # issue #22: pm.set_data(states=[-1, ...]) used to wrap to the last state silently
+    mdp, demos = tiny
+    model = build_birl_model(mdp, demos, beta=BETA)
+    logp = model.compile_logp(mode=mode)
+    point = model.initial_point()
+    assert np.isfinite(logp(point))
+    bad = np.array(demos.states)
+    bad[-1] = -1
+    with model:
+        pm.set_data({"states": bad})
+    with pytest.raises(ValueError, match=rf"states must lie in \[0, {mdp.n_states}\)"):
+        logp(point)
+    bad[-1] = mdp.n_states
+    with model:
+        pm.set_data({"states": bad})
+    with pytest.raises(ValueError, match=rf"states must lie in \[0, {mdp.n_states}\)"):
+        logp(point)

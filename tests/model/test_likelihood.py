@@ -46,3 +46,113 @@ def test_logp_matches_a_numpy_softmax(rng, beta):
 def test_q_values_must_be_a_matrix():
     with pm.Model(), pytest.raises(ValueError, match=r"q_values must be a \(S, A\) tensor"):
         BoltzmannPolicy("actions", q_values=np.zeros(3), beta=1.0, states=[0], observed=[0])
+
+
+# --------------------------------------------------------------------------- issue #22, item 1
+# pytensor wraps constant indices into a tensor of known shape (q_star's Q always has one),
+# so states=[-1, 0] on a 2-state MDP used to read state 1 and give a finite logp.
+
+
+def _q_model(states, actions, n_states=2, n_actions=3):
+    with pm.Model() as model:
+        q = pm.Normal("q", shape=(n_states, n_actions))
+        BoltzmannPolicy("actions", q_values=q, beta=1.0, states=states, observed=actions)
+    return model
+
+
+@pytest.mark.parametrize("bad", [[-1, 0], [5, 0], [0, 2]])
+def test_constant_states_out_of_range_are_refused(bad):
+    position = next(i for i, s in enumerate(bad) if not 0 <= s < 2)
+    with pytest.raises(ValueError, match=rf"2 states.*states\[{position}\] is {bad[position]}"):
+        _q_model(np.array(bad), np.array([0, 1]))
+    with pytest.raises(ValueError, match="states"):
+        boltzmann_logits(np.zeros((2, 3)), 1.0, bad)
+
+
+@pytest.mark.parametrize("bad", [[-1, 0], [0, 3]])
+def test_constant_actions_out_of_range_are_refused(bad):
+    position = next(i for i, a in enumerate(bad) if not 0 <= a < 3)
+    with pytest.raises(ValueError, match=rf"3 actions.*actions\[{position}\] is {bad[position]}"):
+        _q_model(np.array([0, 1]), np.array(bad))
+
+
+def test_states_must_be_integers():
+    with pytest.raises(TypeError, match="states must be integers"):
+        _q_model(np.array([0.0, 1.0]), np.array([0, 1]))
+
+
+def _data_model(n_states=2, n_actions=3):
+    with pm.Model() as model:
+        states = pm.Data("states", np.array([0, 1]))
+        actions = pm.Data("acts", np.array([0, 2]))
+        q = pm.Normal("q", shape=(n_states, n_actions))
+        BoltzmannPolicy("actions", q_values=q, beta=1.0, states=states, observed=actions)
+    return model
+
+
+MODES = [
+    pytest.param(None, id="C"),
+    pytest.param("NUMBA", id="NUMBA"),
+]
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize(
+    ("name", "bad", "match"),
+    [
+        ("states", [-1, 0], r"states.*\[0, 2\)"),
+        ("states", [5, 0], r"states.*\[0, 2\)"),
+        ("acts", [0, 3], r"actions.*\[0, 3\)"),
+        ("acts", [-1, 0], r"actions.*\[0, 3\)"),
+    ],
+)
+def test_data_out_of_range_raises_at_run_time(mode, name, bad, match):
+    model = _data_model()
+    logp = model.compile_logp(mode=mode)
+    point = {"q": np.zeros((2, 3))}
+    assert np.isfinite(logp(point))
+    with model:
+        pm.set_data({name: np.array(bad)})
+    with pytest.raises(ValueError, match=match):
+        logp(point)
+    with model:
+        pm.set_data({name: np.array([1, 0])})
+    assert np.isfinite(logp(point))  # and valid data work again
+
+
+def test_data_out_of_range_under_jax_is_not_finite():
+    pytest.importorskip("jax")
+    model = _data_model()
+    # mode="JAX" keeps shared data as inputs of the jitted function, which cannot raise: Q
+    # becomes NaN, and PyMC's Categorical turns NaN probabilities into a logp of -inf
+    logp = model.compile_logp(mode="JAX")
+    point = {"q": np.zeros((2, 3))}
+    assert np.isfinite(logp(point))
+    with model:
+        pm.set_data({"states": np.array([-1, 0])})
+    assert not np.isfinite(logp(point))
+    with model:
+        pm.set_data({"states": np.array([0, 1]), "acts": np.array([0, 3])})
+    assert not np.isfinite(logp(point))
+
+
+def test_data_out_of_range_under_pymc_jax_samplers_raises():
+    # numpyro and blackjax replace shared data by constants before jaxifying: refused then
+    pytest.importorskip("jax")
+    from pymc.sampling.jax import get_jaxified_logp
+
+    model = _data_model()
+    with model:
+        pm.set_data({"states": np.array([5, 0])})
+    with pytest.raises(ValueError, match=r"states.*\[0, 2\)"):
+        get_jaxified_logp(model)
+
+
+def test_sampling_from_bad_data_gives_a_readable_error():
+    model = _data_model()
+    with model:
+        pm.set_data({"states": np.array([0, -1])})
+        with pytest.raises(ValueError, match=r"states.*\[0, 2\)"):
+            pm.sample(
+                draws=5, tune=5, chains=1, progressbar=False, compute_convergence_checks=False
+            )
