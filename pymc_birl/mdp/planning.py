@@ -137,7 +137,7 @@ def soft_values(q: np.ndarray, beta: float) -> np.ndarray:
     Parameters
     ----------
     q : ndarray, shape (S, A)
-        Q-values.
+        Q-values, finite, with ``A >= 1``.
     beta : float
         Inverse temperature, positive and finite.
 
@@ -146,8 +146,28 @@ def soft_values(q: np.ndarray, beta: float) -> np.ndarray:
     ndarray, shape (S,)
         The soft state values.
     """
+    beta = _check_real(beta, "beta")
+    if not (beta > 0 and np.isfinite(beta)):
+        raise ValueError(f"beta must be a positive finite number, got {beta}")
+    return _soft_values(_check_q(q), beta)
+
+
+def _soft_values(q: np.ndarray, beta: float) -> np.ndarray:
+    # unchecked: the planners' inner loops call it once per sweep
     m = q.max(axis=1)
     return m + np.log(np.exp(beta * (q - m[:, None])).sum(axis=1)) / beta
+
+
+def _check_q(q: ArrayLike, name: str = "q", *, finite: bool = True) -> np.ndarray:
+    """Q-values of shape ``(S, A)`` with ``A >= 1``, real, and finite (or at least not NaN)."""
+    qa = _real_array(q, name)
+    if qa.ndim != 2 or qa.shape[1] == 0:
+        raise ValueError(f"{name} must have shape (S, A) with A >= 1, got {qa.shape}")
+    bad = ~np.isfinite(qa) if finite else np.isnan(qa)
+    if bad.any():
+        s, a = np.argwhere(bad)[0]
+        raise ValueError(f"{name} has a non-finite value {qa[s, a]} at (s={s}, a={a})")
+    return qa
 
 
 def boltzmann_policy(q: ArrayLike, beta: float) -> np.ndarray:
@@ -159,7 +179,7 @@ def boltzmann_policy(q: ArrayLike, beta: float) -> np.ndarray:
     Parameters
     ----------
     q : array_like, shape (S, A)
-        Q-values.
+        Q-values, finite (give an unavailable action a very low value, not ``-inf``).
     beta : float
         Inverse temperature, non-negative (``inf`` allowed).
 
@@ -175,12 +195,15 @@ def boltzmann_policy(q: ArrayLike, beta: float) -> np.ndarray:
     >>> boltzmann_policy(np.array([[0.0, np.log(3.0)]]), 1.0).round(3)
     array([[0.25, 0.75]])
     """
-    qa = np.asarray(q, dtype=float)
-    if qa.ndim != 2:
-        raise ValueError(f"q must have shape (S, A), got {qa.shape}")
+    qa = _check_q(q)
     beta = _check_real(beta, "beta")
     if beta < 0 or np.isnan(beta):
         raise ValueError(f"beta must be non-negative, got {beta}")
+    return _boltzmann(qa, beta)
+
+
+def _boltzmann(qa: np.ndarray, beta: float) -> np.ndarray:
+    # unchecked: soft Newton calls it once per step
     if np.isinf(beta):
         best = qa >= qa.max(axis=1, keepdims=True) - 1e-12 * np.maximum(
             1.0, np.abs(qa).max(axis=1, keepdims=True)
@@ -197,16 +220,14 @@ def greedy_policy(q: ArrayLike) -> np.ndarray:
     Parameters
     ----------
     q : array_like, shape (S, A)
-        Q-values.
+        Q-values, real and not NaN (``-inf`` marks an action never to take).
 
     Returns
     -------
     ndarray of int, shape (S,)
         The first maximising action of each state.
     """
-    qa = np.asarray(q)
-    if qa.ndim != 2:
-        raise ValueError(f"q must have shape (S, A), got {qa.shape}")
+    qa = _check_q(q, finite=False)
     return np.argmax(qa, axis=1)
 
 
@@ -297,17 +318,32 @@ def improved_actions(
     Parameters
     ----------
     q : ndarray of shape (S, A)
-        Q-values of the current policy.
+        Q-values of the current policy, finite.
     actions : ndarray of shape (S,)
-        The current deterministic policy.
+        The current deterministic policy (integer actions in ``[0, A)``).
     tie_slack : float
-        Relative margin by which a new action must win.
+        Relative margin by which a new action must win, non-negative.
 
     Returns
     -------
     ndarray of shape (S,) or None
         The improved policy, or ``None`` when no state improves.
     """
+    q = _check_q(q)
+    acts = np.asarray(actions)
+    if acts.shape != (q.shape[0],):
+        raise ValueError(f"actions must have shape ({q.shape[0]},), got {acts.shape}")
+    if acts.dtype.kind not in "iu":
+        raise TypeError(f"actions must be integers, got dtype {acts.dtype}")
+    if acts.size and (acts.min() < 0 or acts.max() >= q.shape[1]):
+        raise ValueError(f"actions must lie in [0, {q.shape[1]})")
+    tie_slack = _check_real(tie_slack, "tie_slack")
+    if not (tie_slack >= 0 and np.isfinite(tie_slack)):
+        raise ValueError(f"tie_slack must be non-negative and finite, got {tie_slack}")
+    return _improved_actions(q, acts, tie_slack)
+
+
+def _improved_actions(q: np.ndarray, actions: np.ndarray, tie_slack: float) -> np.ndarray | None:
     rows = np.arange(q.shape[0])
     best = np.argmax(q, axis=1)
     slack = tie_slack * max(1.0, float(np.abs(q).max()))
@@ -395,7 +431,7 @@ def value_iteration(
     # chasing rounding noise.
     ratio = gamma / (1.0 - gamma)
     for it in range(1, max_iter + 1):
-        v = q.max(axis=1) if bellman == "hard" else soft_values(q, beta)
+        v = q.max(axis=1) if bellman == "hard" else _soft_values(q, beta)
         q_new = r + gamma * _next_values(t_cont, v, n_s, n_a)
         delta = np.abs(q_new - q).max()
         q = q_new
@@ -503,7 +539,7 @@ def policy_iteration(
         factor = PolicyFactor(policy_matrix_of_actions(t_cont, actions, n_a), gamma)
         v = factor.solve(r[rows, actions])
         q = r + gamma * _next_values(t_cont, v, n_s, n_a)
-        improved = improved_actions(q, actions)
+        improved = _improved_actions(q, actions, 1e-12)
         if improved is None:
             return (q, actions) if return_policy else q
         actions = improved
@@ -562,11 +598,11 @@ def soft_policy_iteration(
     r = reward_matrix(mdp, reward)
     n_s, n_a = r.shape
     t_cont, gamma = mdp.continuation_matrix, mdp.discount
-    v = np.zeros(n_s) if q_init is None else soft_values(_check_q_init(q_init, r.shape), beta)
+    v = np.zeros(n_s) if q_init is None else _soft_values(_check_q_init(q_init, r.shape), beta)
     last = np.inf
     for _ in range(max_iter):
         q = r + gamma * _next_values(t_cont, v, n_s, n_a)
-        v_new = soft_values(q, beta)
+        v_new = _soft_values(q, beta)
         residual = np.abs(v_new - v).max() / max(1.0, float(np.abs(v_new).max()))
         # Newton converges quadratically: stop early only when rounding keeps the residual
         # from shrinking any further.
@@ -574,7 +610,7 @@ def soft_policy_iteration(
             return q
         last = residual
         # Newton step: evaluate the Boltzmann policy of q exactly
-        p_pi = policy_matrix(t_cont, boltzmann_policy(q, beta))
+        p_pi = policy_matrix(t_cont, _boltzmann(q, beta))
         v = PolicyFactor(p_pi, gamma).solve(v_new - gamma * np.asarray(p_pi @ v).ravel())
     raise ConvergenceError(
         f"soft policy iteration did not converge in max_iter={max_iter} iterations"
@@ -712,6 +748,7 @@ def bellman_residual(
     qa = _real_array(q, "q")
     if qa.shape != r.shape:
         raise ValueError(f"q must have shape {r.shape}, got {qa.shape}")
-    v = qa.max(axis=1) if bellman == "hard" else soft_values(qa, beta)
+    qa = _check_q(qa)
+    v = qa.max(axis=1) if bellman == "hard" else _soft_values(qa, beta)
     target = r + mdp.discount * mdp.expected_next(v)
     return float(np.abs(qa - target).max())

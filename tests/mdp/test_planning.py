@@ -273,3 +273,51 @@ def test_numeric_strings_are_not_numbers():
         TabularMDP(np.full((2, 1, 2), 0.5), 0.9, feature_matrix=np.array([["1"], ["2"]]))
     with pytest.raises(TypeError, match="initial_state_dist"):
         TabularMDP(np.full((2, 1, 2), 0.5), 0.9, initial_state_dist=np.array(["0.5", "0.5"]))
+
+
+# issue #22: the policy helpers of planning.__all__ refuse what would give NaN or a wrong pick
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_policy_helpers_reject_non_finite_q(bad):
+    q = np.array([[0.0, 1.0], [bad, 0.0]])
+    with pytest.raises(ValueError, match="q"):
+        P.boltzmann_policy(q, 2.0)
+    with pytest.raises(ValueError, match="q"):
+        P.soft_values(q, 2.0)
+    with pytest.raises(ValueError, match="q"):
+        P.improved_actions(q, np.array([0, 1]))
+    if np.isnan(bad):  # argmax would pick the NaN
+        with pytest.raises(ValueError, match="q"):
+            P.greedy_policy(q)
+
+
+@pytest.mark.parametrize("beta", [0.0, -1.0, np.nan, np.inf, "2", True])
+def test_soft_values_needs_a_positive_finite_beta(beta):
+    with pytest.raises((ValueError, TypeError), match="beta"):
+        P.soft_values(np.zeros((2, 2)), beta)
+
+
+def test_policy_helpers_check_shapes_and_options():
+    with pytest.raises(ValueError, match="q"):
+        P.soft_values(np.zeros(3), 1.0)
+    with pytest.raises(ValueError, match="q"):
+        P.boltzmann_policy(np.zeros((2, 0)), 1.0)
+    with pytest.raises(ValueError, match="q"):
+        P.greedy_policy(np.zeros((2, 0)))
+    with pytest.raises(TypeError, match="q"):
+        P.greedy_policy(np.zeros((2, 2)) + 1j)
+    q = np.zeros((2, 3))
+    with pytest.raises(ValueError, match="actions"):
+        P.improved_actions(q, np.array([0, 3]))
+    with pytest.raises(ValueError, match="actions"):
+        P.improved_actions(q, np.array([0]))
+    with pytest.raises(TypeError, match="actions"):
+        P.improved_actions(q, np.array([0.0, 1.0]))
+    with pytest.raises(ValueError, match="tie_slack"):
+        P.improved_actions(q, np.array([0, 1]), tie_slack=-1.0)
+    with pytest.raises(ValueError, match="weights"):
+        mdp = TabularMDP(np.full((2, 1, 2), 0.5), 0.9, feature_matrix=np.eye(2)[:, :1])
+        P.reward_from_features(mdp, [np.nan])
+    with pytest.raises(ValueError, match="initial_state_dist"):
+        P.state_occupancy(envs.chain(2), [0, 1], initial_state_dist=[np.nan, 1.0])
+    with pytest.raises(ValueError, match="q must have shape"):
+        P.bellman_residual(envs.chain(2), np.zeros(2), np.zeros((2, 3)))
