@@ -573,3 +573,178 @@ def test_env_constructors_reject_invalid_options(data):
 def test_gridworld_walls_that_cover_everything_are_named():
     _raises_naming("walls", envs.gridworld, 1, 2, walls=[(0, 0), (0, 1)])
     _raises_naming("terminal_cells", envs.gridworld, 2, 2, walls=[(0, 0)], terminal_cells=[(0, 0)])
+
+
+@st.composite
+def bad_policies(draw, n_s=3, n_a=2):
+    """Neither (S,) integer actions in range nor (S, A) probabilities."""
+    kind = draw(
+        st.sampled_from(
+            [
+                "float_actions",
+                "range",
+                "shape",
+                "row_sum",
+                "negative",
+                "nonfinite",
+                "complex",
+                "strings",
+            ]
+        )
+    )
+    if kind == "float_actions":
+        return draw(hnp.arrays(float, n_s, elements=st.floats(0.0, n_a - 1)))
+    if kind == "range":
+        acts = np.zeros(n_s, dtype=np.int64)
+        acts[draw(st.integers(0, n_s - 1))] = draw(st.integers(n_a, 10) | st.integers(-10, -1))
+        return acts
+    if kind == "shape":
+        shape = draw(hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=4))
+        assume(tuple(shape) not in ((n_s,), (n_s, n_a)))
+        return np.full(shape, 0.5)
+    pi = np.full((n_s, n_a), 1.0 / n_a)
+    s = draw(st.integers(0, n_s - 1))
+    if kind == "row_sum":
+        pi[s] *= draw(st.floats(0.0, 0.99) | st.floats(1.01, 10.0))
+    elif kind == "negative":
+        pi[s] = [-0.5, 1.5]
+    elif kind == "nonfinite":
+        pi[s, 0] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+    elif kind == "complex":
+        return pi + 1j
+    else:
+        return pi.astype(str)
+    return pi
+
+
+def _valid_q(v, allow_inf):
+    v = np.asarray(v)
+    if v.dtype.kind not in "iuf" or v.ndim != 2 or v.shape[1] == 0:
+        return False
+    return not np.isnan(v).any() if allow_inf else bool(np.isfinite(v).all())
+
+
+@INVALID
+@given(data=st.data())
+def test_planning_helpers_reject_invalid_input(data):
+    mdp = envs.chain(3, discount=0.9)
+    q_ok, r_ok, pi_ok = np.zeros((3, 2)), np.zeros(3), np.array([0, 1, 0])
+    which = data.draw(
+        st.sampled_from(
+            [
+                "reward_matrix",
+                "policy_evaluation",
+                "state_occupancy",
+                "state_action_occupancy",
+                "as_policy_matrix",
+                "bellman_residual",
+                "boltzmann_policy",
+                "greedy_policy",
+                "soft_values",
+                "improved_actions",
+                "reward_from_features",
+            ]
+        )
+    )
+    if which == "reward_matrix":
+        r = data.draw(bad_arrays((3, 2)).filter(lambda v: np.shape(v) != (3,)))
+        _raises_naming("reward", P.reward_matrix, mdp, r)
+    elif which == "reward_from_features":
+        feats = TabularMDP(_valid_t(), 0.9, feature_matrix=np.eye(3)[:, :2])
+        _raises_naming("weights", P.reward_from_features, feats, data.draw(bad_arrays((2,))))
+    elif which in (
+        "policy_evaluation",
+        "state_occupancy",
+        "state_action_occupancy",
+        "as_policy_matrix",
+    ):
+        name = data.draw(st.sampled_from(["policy", "initial_state_dist"]))
+        if which in ("policy_evaluation", "as_policy_matrix"):
+            name = "policy"
+        args = [mdp, r_ok, pi_ok] if which == "policy_evaluation" else [mdp, pi_ok]
+        kwargs = {}
+        if name == "policy":
+            args[-1] = data.draw(bad_policies())
+        else:
+            kwargs["initial_state_dist"] = data.draw(bad_arrays((3,)))
+        _raises_naming(name, getattr(P, which), *args, **kwargs)
+    elif which == "bellman_residual":
+        name = data.draw(st.sampled_from(["q", "bellman", "beta"]))
+        kwargs = {}
+        q = q_ok
+        if name == "q":
+            q = data.draw(bad_arrays((3, 2)))
+        elif name == "bellman":
+            kwargs["bellman"] = data.draw(bad_choices(("hard", "soft")))
+        else:
+            kwargs = {
+                "bellman": "soft",
+                "beta": data.draw(
+                    st.one_of(
+                        st.floats(max_value=0.0), st.sampled_from([np.nan, np.inf]), st.text()
+                    )
+                ),
+            }
+        _raises_naming(name, P.bellman_residual, mdp, r_ok, q, **kwargs)
+    else:
+        arguments = {
+            "boltzmann_policy": ["q", "beta"],
+            "soft_values": ["q", "beta"],
+            "improved_actions": ["q", "actions", "tie_slack"],
+            "greedy_policy": ["q"],
+        }[which]
+        name = data.draw(st.sampled_from(arguments))
+        q = q_ok
+        extra = {
+            "boltzmann_policy": (2.0,),
+            "soft_values": (2.0,),
+            "improved_actions": (pi_ok,),
+            "greedy_policy": (),
+        }[which]
+        kwargs = {}
+        if name == "q":
+            # any real (S, A) with A >= 1 is valid Q here; greedy_policy also takes -inf
+            q = data.draw(
+                bad_arrays((3, 2)).filter(lambda v: not _valid_q(v, which == "greedy_policy"))
+                | st.sampled_from([np.zeros((3, 0)), np.zeros(3)])
+            )
+        elif name == "beta":
+            low = (
+                st.floats(max_value=0.0)
+                if which == "soft_values"
+                else st.floats(max_value=0.0, exclude_max=True)
+            )
+            extra = (data.draw(st.one_of(low, st.just(np.nan), st.text(), st.booleans())),)
+        elif name == "actions":
+            extra = (data.draw(bad_policies().filter(lambda v: np.ndim(v) != 2)),)
+        else:
+            kwargs["tie_slack"] = data.draw(
+                st.one_of(
+                    st.floats(max_value=0.0, exclude_max=True),
+                    st.just(np.nan),
+                    st.just(np.inf),
+                    st.text(),
+                )
+            )
+        _raises_naming(name, getattr(P, which), q, *extra, **kwargs)
+
+
+@INVALID
+@given(
+    pairs=st.one_of(
+        st.lists(st.tuples(st.integers(0, 3), st.integers(0, 3), st.integers(0, 3)), min_size=1),
+        st.lists(st.tuples(st.floats(0.1, 0.9), st.integers(0, 3)), min_size=1),
+        st.lists(st.tuples(st.integers(0, 3), st.integers(-5, -1)), min_size=1),
+    )
+)
+def test_demonstration_constructors_reject_invalid_pairs(pairs):
+    name = (
+        "from_pairs"
+        if len(pairs[0]) == 3
+        else "states"
+        if isinstance(pairs[0][0], float)
+        else "actions"
+    )
+    _raises_naming(name, Demonstrations.from_pairs, pairs)
+    name = "from_trajectories" if name == "from_pairs" else name
+    _raises_naming(name, Demonstrations.from_trajectories, [pairs])
