@@ -29,7 +29,7 @@ or soft Newton iteration for ``bellman="soft"``. Above ``_BATCH_MAX_STATES`` sta
 is solved on its own with the sparse planners of :mod:`pymc_birl.mdp.planning`.
 
 Terminal states: a demonstration records no action there (see
-:func:`pymc_birl.mdp.demonstrations.simulate_demonstrations`), so a query there cannot be
+:func:`pymc_birl.simulate_demonstrations`), so a query there cannot be
 answered and :func:`action_entropy` and :func:`action_information_gain` score them ``0``.
 Adding a constant to every reward leaves every score unchanged in MDPs without terminal
 states; with terminal states a shift changes the value of ending early, and so the policies.
