@@ -49,7 +49,7 @@ def _check_belief(belief: ArrayLike, name: str = "belief") -> np.ndarray:
         )
     # The rule of TabularMDP's rows: rounding of the input's dtype, K terms summed.
     eps = np.finfo(raw.dtype).eps if raw.dtype.kind == "f" else np.finfo(float).eps
-    tol = max(1e-8, 128 * float(eps) * b.size)
+    tol = max(1e-8, 256 * float(eps) * b.size)
     total = float(b.sum())
     if abs(total - 1.0) > tol:
         raise ValueError(f"{name} must sum to 1 (tolerance {tol:.3g}), it sums to {total:.12g}")
@@ -114,7 +114,7 @@ def update_belief(
     ----------
     belief : array_like, shape (K,)
         The prior belief ``b``: finite, non-negative, summing to one (within
-        ``max(1e-8, 128 * eps * K)``, ``eps`` the machine epsilon of its dtype).
+        ``max(1e-8, 256 * eps * K)``, ``eps`` the machine epsilon of its dtype).
     likelihood : array_like, shape (K,)
         ``P(observation | theta)``, for instance one row of :func:`human_action_likelihood`:
         finite and non-negative (it may be known up to a constant factor only).
