@@ -25,8 +25,9 @@ the draws: the scores are exact for the posterior the draws represent, and only
 
 The forward solves are batched over the draws: Howard's policy iteration with exact policy
 evaluation (one batched dense LU per iteration, for all draws whose policy still changes),
-or soft Newton iteration for ``bellman="soft"``. Above ``_BATCH_MAX_STATES`` states each draw
-is solved on its own with the sparse planners of :mod:`pymc_birl.mdp.planning`.
+or soft Newton iteration for ``bellman="soft"``. Above ``DENSE_LU_MAX_STATES`` states (200,
+where :mod:`pymc_birl.mdp.linalg` switches to sparse LU) each draw is solved on its own with
+the sparse planners of :mod:`pymc_birl.mdp.planning`.
 
 Terminal states: a demonstration records no action there (see
 :func:`pymc_birl.simulate_demonstrations`), so a query there cannot be
@@ -54,7 +55,7 @@ from pymc_birl.analysis.posterior import (
     reward_draws,
 )
 from pymc_birl.mdp import TabularMDP
-from pymc_birl.mdp.linalg import PolicyFactor, policy_matrix
+from pymc_birl.mdp.linalg import DENSE_LU_MAX_STATES, PolicyFactor, policy_matrix
 from pymc_birl.mdp.planning import (
     ConvergenceError,
     as_policy_matrix,
@@ -71,9 +72,11 @@ __all__ = [
 
 Bellman = Literal["hard", "soft"]
 
-# Batched dense solves hold a (draws, S, S) block; above this many states per-draw sparse LU
-# (the planners') is cheaper than dense S^3 work per draw.
-_BATCH_MAX_STATES = 400
+# Batched dense solves hold a (draws, S, S) block; above this many states the planners'
+# per-draw sparse LU is cheaper than dense S^3 work per draw (on slippery gridworlds with
+# 200 draws the two were even at 225 states, and the loop 1.3x faster at 400), the same
+# crossover as the planners' own dense/sparse switch.
+_BATCH_MAX_STATES = DENSE_LU_MAX_STATES
 # Memory of one batched block of (draws, S, S) matrices, or of (trajectories, draws)
 # log-likelihoods: the draws are processed in chunks that fit.
 _BLOCK_BYTES = 64 * 2**20
