@@ -221,28 +221,27 @@ def check_transitions(
     tol : float
         The tolerance on each row's sum.
     live : numpy.ndarray of bool, shape (S,)
-        The states whose rows are used (non-terminal).
+        The states whose rows are used (non-terminal): only their rows must sum to 1.
     name : str
 
     Raises
     ------
     ValueError
-        On the first non-finite entry, the first negative entry of a live row, or the first
-        live row ``(s, a)`` whose sum is off 1 by more than ``tol``.
+        On the first non-finite entry, the first negative entry, or the first live row
+        ``(s, a)`` whose sum is off 1 by more than ``tol``.
     """
     if not np.all(np.isfinite(data)):
         s, a, s2 = np.argwhere(~np.isfinite(data))[0]
         raise ValueError(
             f"{name} has a non-finite entry {data[s, a, s2]} at (s={s}, a={a}, s'={s2})"
         )
-    used = data[live]
-    states = np.flatnonzero(live)
-    if np.any(used < 0):
-        i, a, s2 = np.argwhere(used < 0)[0]
+    if np.any(data < 0):
+        s, a, s2 = np.argwhere(data < 0)[0]
         raise ValueError(
-            f"{name} has a negative entry {used[i, a, s2]:.6g} at (s={states[i]}, a={a}, s'={s2})"
+            f"{name} has a negative entry {data[s, a, s2]:.6g} at (s={s}, a={a}, s'={s2})"
         )
-    sums = used.sum(axis=2)
+    states = np.flatnonzero(live)
+    sums = data[live].sum(axis=2)
     off = np.abs(sums - 1.0) > tol
     if off.any():
         i, a = np.argwhere(off)[0]

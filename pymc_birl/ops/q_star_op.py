@@ -36,6 +36,7 @@ from pymc_birl.mdp.linalg import LowRankUpdatedFactor, PolicyFactor, policy_matr
 from pymc_birl.mdp.planning import soft_values
 from pymc_birl.mdp.tabular import TabularMDP
 from pymc_birl.ops import warm_start
+from pymc_birl.ops._checks import check_or_nan, check_transitions, row_sum_tolerance
 from pymc_birl.ops.solver import BellmanSolution, implicit_vjp, solve_bellman
 from pymc_birl.ops.warm_start import SolverStats
 
@@ -358,6 +359,54 @@ def continuation_matrix(mdp: TabularMDP, transitions: np.ndarray | None) -> Any:
     return t2d
 
 
+_REAL_DTYPES = frozenset(("bool", *pt.type.integer_dtypes, *pt.type.float_dtypes))
+
+
+def _checked_transitions(
+    mdp: TabularMDP, transition_matrix: TensorLike
+) -> tuple[TensorVariable, list[tuple[TensorVariable, str]]]:
+    """The transitions as a float64 ``(S, A, S)`` tensor, and the checks still due at run
+    time (a constant is checked here): rows of live (non-terminal) states are distributions
+    over next states, up to a tolerance that follows the data's precision."""
+    n_s, n_a = mdp.n_states, mdp.n_actions
+    t_in = pt.as_tensor_variable(transition_matrix)
+    expected = (n_s, n_a, n_s)
+    if t_in.ndim != 3 or any(
+        d is not None and d != e for d, e in zip(t_in.type.shape, expected, strict=True)
+    ):
+        got = t_in.type.shape
+        raise ValueError(
+            f"transition_matrix must have shape (S, A, S) = {expected} (dense), got {got}"
+        )
+    if t_in.dtype not in _REAL_DTYPES:
+        raise TypeError(f"transition_matrix must be real numbers, got dtype {t_in.dtype}")
+    tol = row_sum_tolerance(t_in, n_s)
+    live = ~mdp.terminal_mask
+    t = pt.specify_shape(t_in.astype("float64"), expected)
+    if isinstance(t_in, pt.TensorConstant):
+        check_transitions(np.asarray(t_in.data, dtype=np.float64), tol, live)
+        return t, []
+    # row sums by a matrix-vector product and one min: pytensor's C sum over the last axis
+    # and elementwise checks of every entry cost several times more
+    t2d = t.reshape((n_s * n_a, n_s))
+    sums = pt.dot(t2d, np.ones(n_s))
+    live_sums = sums if live.all() else sums[np.flatnonzero(np.repeat(live, n_a))]
+    what = "transition_matrix must hold, in each row (s, a),"
+    conditions = [
+        (
+            # NaN and -inf fail the min, +inf the sums (terminal rows too: NaN * 0 is NaN)
+            pt.and_(pt.ge(t2d.min(), 0.0), pt.all(pt.lt(sums, np.inf))),
+            f"{what} finite, non-negative entries: a value given does not",
+        ),
+        (
+            pt.all(pt.le(pt.abs(live_sums - 1.0), tol)),
+            f"{what} of a non-terminal state s, entries that sum to 1 (tolerance {tol:.3g}): "
+            "a value given does not",
+        ),
+    ]
+    return t, conditions
+
+
 def q_star(
     mdp: TabularMDP,
     reward: TensorLike,
@@ -389,13 +438,30 @@ def q_star(
     transition_matrix : tensor of shape (S, A, S), optional
         Dense transitions as a variable (for example Dirichlet rows of an expert's believed
         dynamics), used instead of ``mdp``'s, with a gradient. Terminal states of ``mdp``
-        still end episodes.
+        still end episodes (their rows are not used: they must be finite and non-negative,
+        not normalised). Each other row
+        ``T[s, a]`` must be a distribution over next states: finite, non-negative, summing
+        to 1 within ``1e-8`` (TabularMDP's tolerance), or within ``4 S eps`` of the lowest
+        float precision the tensor has been cast from (float32: about ``5e-7 S``), so that
+        float32 Dirichlet or softmax rows pass.
 
     Returns
     -------
     TensorVariable of shape (S, A)
         The first output of a :class:`QStar` node (the second, the solution's policy, is
         what its gradient starts from).
+
+    Raises
+    ------
+    TypeError
+        If ``mdp`` is not a TabularMDP, or ``reward`` or ``transition_matrix`` are not real
+        numbers.
+    ValueError
+        If ``bellman`` is unknown; ``reward`` or ``transition_matrix`` have the wrong shape;
+        a constant discount lies outside ``[0, 1)`` or a constant ``beta`` is not positive
+        (soft); a constant ``transition_matrix`` has a non-finite entry, a negative entry or
+        a row that does not sum to 1 (the message names the first such entry or row ``(s,
+        a)`` and its sum). Variables are checked when the graph runs (see Notes).
 
     Notes
     -----
@@ -408,7 +474,15 @@ def q_star(
       a constant is refused here, when the graph is built, and a variable raises
       ``ValueError`` at run time on the C and numba backends. Jitted JAX code cannot raise
       (it has no host callbacks, so that it runs on any device and under ``vmap``), so the
-      JAX backend gives a NaN Q, and a NaN log-density, instead.
+      JAX backend gives a NaN Q, and a NaN log-density, instead;
+    - so is a ``transition_matrix`` whose live rows are not distributions: a constant is
+      refused here; a variable is checked by a graph node in front of the Op (pymc_birl's
+      ``CheckedOrNaN``), so every backend has the same check: C and numba raise
+      ``ValueError`` naming ``transition_matrix`` and what is wrong (non-finite, negative,
+      or the row sums), and JAX, which cannot raise, gives a NaN Q. PyMC's numpyro and
+      blackjax samplers turn ``pm.Data`` into constants before compiling: data they fold to
+      a failed check raise ``ValueError`` when they compile. The check costs ``O(S^2 A)``
+      elementwise work, next to the solve's ``O(S^3)``, and has no gradient.
 
     Warm starts: each backend starts a solve from the last solution of the same Op in the
     same thread (JAX: never); :mod:`pymc_birl.ops.warm_start` saves, restores and clears
@@ -435,6 +509,8 @@ def q_star(
         raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
     n_s, n_a = mdp.n_states, mdp.n_actions
     reward = pt.as_tensor_variable(reward)
+    if reward.dtype not in _REAL_DTYPES:
+        raise TypeError(f"reward must be real numbers, got dtype {reward.dtype}")
     static = reward.type.shape
     if reward.ndim == 1:
         if static[0] is not None and static[0] != n_s:
@@ -457,12 +533,15 @@ def q_star(
             raise ValueError(f"beta must be positive for bellman='soft', got {beta}")
         extra.append(beta)
     if transition_matrix is not None:
-        transition_matrix = pt.as_tensor_variable(transition_matrix)
-        if transition_matrix.ndim != 3:
-            raise ValueError(
-                f"transition_matrix must be a dense (S, A, S) = ({n_s}, {n_a}, {n_s}) tensor"
-            )
-        extra.append(transition_matrix)
+        transitions, conditions = _checked_transitions(mdp, transition_matrix)
+        if conditions:
+            # on the reward, which every backend turns into a NaN Q when it is NaN (JAX, which
+            # cannot raise); the transitions go to the Op untouched, gradient included
+            checked = reward.astype("float64")
+            for condition, msg in conditions:
+                checked = check_or_nan(checked, [condition], msg)
+            reward = checked
+        extra.append(transitions)
     op = QStar(mdp, bellman, dynamic_transitions=transition_matrix is not None)
     outputs = op(reward, discount, *extra)
     assert isinstance(outputs, list)  # Q and the (non-differentiable) policy

@@ -116,8 +116,18 @@ def test_dense_transition_gradient(bellman, rng):
     f = pytensor.function([t], loss)
     g = pytensor.function([t], pt.grad(loss, t))
     t0 = rng.dirichlet(np.ones(5), size=(5, 3))
-    # unconstrained perturbations of T are fine: the Bellman equation is defined for any T
-    assert _rel_err(g(t0), _central_diff(f, t0)) < 1e-6
+    # q_star refuses rows that are not distributions (#22), so the central differences move
+    # along the simplex: row (s, a) towards vertex j, d = e_j - t0[s, a], whose entries sum
+    # to 0; these directions span every row's tangent space
+    grad, eps = g(t0), 1e-6
+    num, ana = [], []
+    for s, a, j in np.ndindex(t0.shape):
+        d = np.zeros_like(t0)
+        d[s, a] = -t0[s, a]
+        d[s, a, j] += 1.0
+        num.append((f(t0 + eps * d) - f(t0 - eps * d)) / (2 * eps))
+        ana.append((grad * d).sum())
+    assert _rel_err(np.array(ana), np.array(num)) < 1e-6
     # and the forward equals the planner on that T
     ref_mdp = TabularMDP(t0, 0.9, terminal_states=[4])
     q_fn = pytensor.function(
@@ -220,3 +230,103 @@ def test_old_argument_order_warns_and_gives_the_same_q():
     with pytest.warns(FutureWarning, match=r"call q_star\(mdp, reward"):
         old = q_star(r, mdp).eval()
     np.testing.assert_allclose(old, q_star(mdp, r).eval())
+
+
+# --------------------------------------------------------------------------- issue #22, item 2
+def _valid_t(rng, n_s=3, n_a=2):
+    return rng.dirichlet(np.ones(n_s), size=(n_s, n_a))
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda t: t.__setitem__((1, 0), t[1, 0] * 0.5), r"row \(s=1, a=0\) sums to 0\.5"),
+        (lambda t: t.__setitem__((2, 1), t[2, 1] * 2.0), r"row \(s=2, a=1\) sums to 2"),
+        (
+            lambda t: t.__setitem__((0, 1), np.array([1.5, -0.5, 0.0])),
+            r"negative entry -0\.5 at \(s=0, a=1, s'=1\)",
+        ),
+        (lambda t: t.__setitem__((0, 0, 2), np.nan), r"non-finite entry nan at \(s=0, a=0, s'=2\)"),
+    ],
+)
+def test_constant_invalid_transitions_are_refused(rng, edit, match):
+    mdp = envs.chain(3)
+    t = _valid_t(rng)
+    edit(t)
+    with pytest.raises(ValueError, match="transition_matrix.*" + match):
+        q_star(mdp, np.zeros(3), transition_matrix=t)
+
+
+def test_transitions_of_the_wrong_shape_are_refused():
+    mdp = envs.chain(3)
+    with pytest.raises(
+        ValueError, match=r"transition_matrix must have shape \(S, A, S\) = \(3, 2, 3\)"
+    ):
+        q_star(mdp, np.zeros(3), transition_matrix=np.full((3, 3, 3), 1 / 3))
+    with pytest.raises(ValueError, match="transition_matrix must have shape"):
+        q_star(mdp, np.zeros(3), transition_matrix=pt.matrix("t"))
+
+
+def _bad_rows(rng):
+    t = _valid_t(rng)
+    half, double, negative = t.copy(), t.copy(), t.copy()
+    half[1, 0] *= 0.5
+    double[2, 1] *= 2.0
+    negative[0, 1] = [1.5, -0.5, 0.0]
+    nan = t.copy()
+    nan[0, 0, 2] = np.nan
+    return t, {"half": half, "double": double, "negative": negative, "nan": nan}
+
+
+@pytest.mark.parametrize("mode", [None, "NUMBA"], ids=["C", "NUMBA"])
+def test_variable_invalid_transitions_raise_at_run_time(rng, mode):
+    mdp = envs.chain(3)
+    r, t = pt.vector("r"), pt.tensor3("t")
+    q = q_star(mdp, r, transition_matrix=t)
+    f = pytensor.function([r, t], [q, pt.grad(q.sum(), t)], mode=mode)
+    good, bad = _bad_rows(rng)
+    reward = np.array([0.0, 0.0, 1.0])
+    assert np.isfinite(f(reward, good)[0]).all()
+    for name, t_bad in bad.items():
+        with pytest.raises(ValueError, match="transition_matrix"):
+            f(reward, t_bad)
+            pytest.fail(f"{name} accepted")
+
+
+def test_variable_invalid_transitions_give_nan_under_jax(rng):
+    pytest.importorskip("jax")
+    mdp = envs.chain(3)
+    r, t = pt.vector("r"), pt.tensor3("t")
+    f = pytensor.function([r, t], q_star(mdp, r, transition_matrix=t), mode="JAX")
+    good, bad = _bad_rows(rng)
+    reward = np.array([0.0, 0.0, 1.0])
+    assert np.isfinite(f(reward, good)).all()
+    for name, t_bad in bad.items():
+        assert np.isnan(f(reward, t_bad)).all(), name
+
+
+def test_dirichlet_transitions_are_accepted_in_float64_and_float32(rng):
+    import pymc as pm
+
+    mdp = envs.chain(4, slip=0.2)
+    with pm.Model() as model:
+        t = pm.Dirichlet("t", a=np.ones((4, 2, 4)))
+        pm.Potential("q", q_star(mdp, np.array([0.0, 0.0, 0.0, 1.0]), transition_matrix=t).sum())
+    logp, dlogp = model.compile_logp(), model.compile_dlogp()
+    point = model.initial_point()
+    rng_pt = np.random.default_rng(3)
+    for _ in range(20):  # points all over the simplices, far from the initial one
+        x = {k: rng_pt.normal(scale=3.0, size=v.shape) for k, v in point.items()}
+        assert np.isfinite(logp(x)) and np.isfinite(dlogp(x)).all()
+    # float32 rows are distributions up to float32 rounding, also when cast by the user
+    t32 = pt.tensor3("t32", dtype="float32")
+    reward = np.array([0.0, 0.0, 0.0, 1.0])
+    for t_in in (t32, t32.astype("float64")):
+        g = pytensor.function([t32], q_star(mdp, reward, transition_matrix=t_in))
+        for alpha in (0.05, 1.0, 20.0):
+            draws = rng.dirichlet(np.full(4, alpha), size=(4, 2)).astype(np.float32)
+            assert np.isfinite(g(draws)).all(), alpha
+    # a constant float32 matrix likewise, also with many states (more rounding per row)
+    big = envs.random_mdp(200, 2, 200, rng=0, discount=0.9)
+    t_big = rng.dirichlet(np.full(200, 0.5), size=(200, 2)).astype(np.float32)
+    q_star(big, np.zeros(200), transition_matrix=t_big)
