@@ -50,6 +50,13 @@ def boltzmann_logits(
     >>> boltzmann_logits(np.array([[0.0, 1.0], [2.0, 3.0]]), 2.0, [1, 1, 0]).eval().tolist()
     [[4.0, 6.0], [4.0, 6.0], [0.0, 2.0]]
     """
+    return _logits(q_values, beta, states, None)
+
+
+def _logits(
+    q_values: pt.TensorLike, beta: float | pt.TensorLike, states: pt.TensorLike, observed: Any
+) -> TensorVariable:
+    """The logits, ``states`` and then the observed actions (unless None) checked."""
     q = _q_matrix(q_values)
     n_states = _static_or_symbolic(q, 0)
     index, conditions = checked_indices(states, n_states, "states", "states")
@@ -65,6 +72,19 @@ def boltzmann_logits(
             f"states must lie in {_range(n_states, 'states')}: a value of the data or "
             "variable given as states does not (were they recorded on another MDP?)",
         )
+    if observed is not None:
+        n_actions = _static_or_symbolic(q, 1)
+        steps = index.type.shape[0]
+        conditions = _checked_observed_actions(observed, n_actions, steps)
+        if conditions:
+            # PyMC's Categorical gives such an action -inf: sampling would stop on "initial
+            # evaluation failed" without saying which data are wrong
+            q = check_or_nan(
+                q,
+                conditions,
+                f"actions (observed) must lie in {_range(n_actions, 'actions')}: a value of "
+                "the data or variable given as observed does not",
+            )
     return pt.as_tensor_variable(beta) * q[index]
 
 
@@ -181,20 +201,5 @@ def BoltzmannPolicy(  # noqa: N802  (named like the PyMC distributions it stands
     >>> model.observed_RVs == [acts], acts.owner.op.name
     (True, 'categorical')
     """
-    q = _q_matrix(q_values)
-    observed = kwargs.get("observed")
-    if observed is not None:
-        n_actions = _static_or_symbolic(q, 1)
-        states_data = constant_data(states)
-        n_steps = states_data.shape[0] if states_data is not None and states_data.ndim else None
-        conditions = _checked_observed_actions(observed, n_actions, n_steps)
-        if conditions:
-            # PyMC's Categorical gives such an action -inf: sampling would stop on "initial
-            # evaluation failed" without saying which data are wrong
-            q = check_or_nan(
-                q,
-                conditions,
-                f"actions (observed) must lie in {_range(n_actions, 'actions')}: a value of "
-                "the data or variable given as observed does not",
-            )
-    return pm.Categorical(name, logit_p=boltzmann_logits(q, beta, states), **kwargs)
+    logits = _logits(q_values, beta, states, kwargs.get("observed"))
+    return pm.Categorical(name, logit_p=logits, **kwargs)
