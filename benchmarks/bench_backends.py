@@ -112,7 +112,7 @@ def native_sweep_time(mdp, repeat: int = 20) -> float:
     """Seconds of one native (numba) CSR sweep ``T @ v``, best of ``repeat``."""
     import scipy.sparse as sp
 
-    from pymc_birl.ops.backends import _numba_kernels as K
+    from pymc_birl.ops.backends.numba import kernels as K
 
     t = sp.csr_matrix(mdp.continuation_matrix)
     indptr = t.indptr.astype(np.int64)

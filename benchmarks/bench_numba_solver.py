@@ -28,7 +28,7 @@ import pytensor.tensor as pt
 
 from pymc_birl import envs, q_star
 from pymc_birl import planning as P
-from pymc_birl.ops.backends import numba_backend
+from pymc_birl.ops.backends.numba import state as numba_state
 from pymc_birl.ops.solver import set_solver_config, solver_config
 
 BETA = 5.0
@@ -42,11 +42,11 @@ def _timed(mdp, bellman: str, *, dense: bool, repeat: int, number: int, seed: in
     set_solver_config(forced)
     try:
         # an Op's spec (dense or not) is fixed when it is first seen, per MDP: forget it
-        with numba_backend._LOCK:
-            numba_backend._SPECS.clear()
+        with numba_state._LOCK:
+            numba_state._SPECS.clear()
         r = pt.vector("r")
         f = pytensor.function([r], q_star(mdp, r, bellman=bellman, beta=BETA), mode="NUMBA")
-        numba_backend.clear_cache()
+        numba_state.clear_cache()
         rng = np.random.default_rng(seed)
         x = rng.normal(scale=0.3, size=mdp.n_states)
         q = f(x)  # compile, cold solve
@@ -59,7 +59,7 @@ def _timed(mdp, bellman: str, *, dense: bool, repeat: int, number: int, seed: in
 
         seconds = _common.median_time(warm_call, repeat=repeat, number=number)
         key = f"{bellman}:{mdp.n_states}x"
-        (stats,) = [st for k, st in numba_backend.solver_stats().items() if key in k]
+        (stats,) = [st for k, st in numba_state.solver_stats().items() if key in k]
         took_dense = stats["krylov_iterations"] == 0
         assert took_dense == dense, (bellman, mdp.n_states, dense, stats)
         return seconds
@@ -78,7 +78,7 @@ def main(argv=None) -> None:
 
     rows = []
     for bellman in args.bellman:
-        limit = numba_backend._dense_max_states(bellman)
+        limit = numba_state._dense_max_states(bellman)
         for side in args.sides:
             mdp = envs.gridworld(side, side, slip=0.1, discount=0.9)
             dense = _timed(mdp, bellman, dense=True, repeat=args.repeat, number=args.number, seed=0)

@@ -118,7 +118,7 @@ def test_nutpie_chains_as_threads_are_isolated(nutpie_compiled):
     non-optimal) solutions; the per-thread state must not.
     """
     nutpie = pytest.importorskip("nutpie")
-    from pymc_birl.ops.backends import numba_backend
+    from pymc_birl.ops.backends import numba as numba_backend
 
     mdp, model, compiled = nutpie_compiled
     numba_backend.clear_cache()

@@ -100,8 +100,7 @@ def test_c_solver_reads_the_config(config, rng):
 
 @needs_numba
 def test_numba_reads_the_config_when_an_op_is_first_compiled(config, rng):
-    from pymc_birl.ops.backends import _numba_kernels as K
-    from pymc_birl.ops.backends import numba_backend as NB
+    from pymc_birl.ops.backends.numba import state as NS
 
     r = pt.vector("r")
     before = envs.random_mdp(9, 3, 3, rng=22, sparse=False, discount=0.9)
@@ -114,15 +113,14 @@ def test_numba_reads_the_config_when_an_op_is_first_compiled(config, rng):
     x = _two_policies(after, rng)[0]
     with pytest.raises(ConvergenceError):
         f_after(x)
-    # every tunable went into the Op's state, by its own slot
-    meta = NB._this_threads_states()[NB._op_id(QStar(after))][1][K.F_META]
-    for slot, name in NB._CONFIG_SLOTS:
-        assert meta[slot] == getattr(solver_config(), name), name
-    assert meta[K.M_DENSE_MODE] == 0.0  # 9 states > numba_dense_max_states=5: ILU + GMRES
+    # every tunable went into the Op's state, by its own name
+    st = NS._this_threads_states()[NS._op_id(QStar(after))].state
+    for name in NS.Tunables._fields:
+        assert getattr(st.tunables, name) == getattr(solver_config(), name), name
+    assert not st.meta[0]["dense_mode"]  # 9 states > numba_dense_max_states=5: ILU + GMRES
     # the Op compiled before keeps the values it was compiled with (documented)
     x = _two_policies(before, rng)[0]
     np.testing.assert_allclose(f_before(x), P.policy_iteration(before, x), atol=1e-10)
-    assert NB.DENSE_MAX_STATES == 5  # the old module-level name reads the config
 
 
 @needs_jax

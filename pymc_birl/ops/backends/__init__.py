@@ -29,9 +29,10 @@ _JAX_DISPATCH = "pytensor.link.jax.dispatch"
 def register_numba() -> None:
     """Register the numba implementations now (the q_star Ops and the value parametrisation's
     log-determinant; imports numba and pytensor's numba dispatch)."""
-    from pymc_birl.ops.backends import numba_backend, value_logdet
+    from pymc_birl.ops.backends import value_logdet
+    from pymc_birl.ops.backends.numba import registration
 
-    numba_backend.register()
+    registration.register()
     value_logdet.register_numba()
 
 

@@ -17,7 +17,7 @@ def test_warm_hard_calls_patch_the_factor_where_actions_flipped(rng):
     new one costs a whole factorisation; the solver refactors only the rows near the flips
     instead. Each answer is still the exact Q*."""
     pytest.importorskip("numba")
-    from pymc_birl.ops.backends import numba_backend
+    from pymc_birl.ops.backends import numba as NB
 
     mdp = envs.gridworld(100, 100, slip=0.1, discount=0.95)  # 10^4 states: ILU + GMRES
     assert mdp.n_states > solver_config().numba_dense_max_states
@@ -26,12 +26,12 @@ def test_warm_hard_calls_patch_the_factor_where_actions_flipped(rng):
     w = rng.normal(size=(mdp.n_states, mdp.n_actions))
     f = pytensor.function([r], [q, pt.grad((q * w).sum(), r)], mode="NUMBA")
     x = rng.normal(scale=0.3, size=mdp.n_states)
-    numba_backend.clear_cache()
+    NB.clear_cache()
     f(x)
     for _ in range(3):  # into the warm regime
         x = x + rng.normal(scale=1e-3, size=x.size)
         got_q, _ = f(x)
-    (before,) = numba_backend.solver_stats().values()
+    (before,) = NB.solver_stats().values()
     n_calls, flips = 12, []
     last = np.argmax(got_q, axis=1)
     for _ in range(n_calls):
@@ -41,7 +41,7 @@ def test_warm_hard_calls_patch_the_factor_where_actions_flipped(rng):
         policy = np.argmax(got_q, axis=1)
         flips.append(int((policy != last).sum()))
         last = policy
-    (after,) = numba_backend.solver_stats().values()
+    (after,) = NB.solver_stats().values()
     assert np.median(flips) >= 10  # the walk does flip actions: the rule is exercised
     per_solve = (after["krylov_iterations"] - before["krylov_iterations"]) / (
         after["solves"] - before["solves"]
@@ -59,7 +59,7 @@ def test_merged_policy_rows_match_the_policy_average_of_transitions(rng):
     pytest.importorskip("numba")
     import scipy.sparse as sp
 
-    from pymc_birl.ops.backends import _numba_kernels as K
+    from pymc_birl.ops.backends.numba import kernels as K
 
     mdp = envs.gridworld(6, 5, slip=0.2, discount=0.9, sparse=True)
     n_s, n_a = mdp.n_states, mdp.n_actions
@@ -86,7 +86,7 @@ def test_soft_values_and_policy_match_logsumexp_and_softmax(rng):
     pytest.importorskip("numba")
     from scipy.special import logsumexp, softmax
 
-    from pymc_birl.ops.backends import _numba_kernels as K
+    from pymc_birl.ops.backends.numba import kernels as K
 
     n_s, n_a, beta = 7, 3, 2.5
     q = rng.normal(scale=40.0, size=n_s * n_a)  # large: the max must be shifted out
@@ -131,7 +131,7 @@ def test_patching_every_row_reproduces_a_fresh_factor(rng):
     factor entry for entry (the pools grow and are compacted on the way: the old factor
     leaves little room)."""
     pytest.importorskip("numba")
-    from pymc_birl.ops.backends import _numba_kernels as K
+    from pymc_birl.ops.backends.numba import kernels as K
 
     mdp, ip, ix, dx = _gridworld_csr(12, 0.95)
     n, n_a, gamma = mdp.n_states, mdp.n_actions, 0.95
@@ -167,8 +167,8 @@ def test_a_patched_factor_preconditions_almost_like_a_fresh_one(rng, n_flips):
     (measured at 900 states: 5 flips 6 / 6 / 9 iterations fresh / patched / stale; 40 flips
     6 / 7 / 26)."""
     pytest.importorskip("numba")
-    from pymc_birl.ops.backends import _numba_kernels as K
-    from pymc_birl.ops.backends import numba_backend as NB
+    from pymc_birl.ops.backends.numba import kernels as K
+    from pymc_birl.ops.backends.numba import state as NS
 
     gamma = 0.95
     mdp, ip, ix, dx = _gridworld_csr(30, gamma)
@@ -181,32 +181,12 @@ def test_a_patched_factor_preconditions_almost_like_a_fresh_one(rng, n_flips):
     b = reward[np.arange(n), new].copy()
     none = np.zeros(0)
 
-    def iterations(state):
-        ls, le, li, lx, us, ue, ui, ux, ud = state
-        ints, floats = NB._new_state(
-            NB._Spec(
-                "test",
-                n,
-                n_a,
-                False,
-                ip,
-                ix,
-                dx,
-                np.ones(n),
-                "hard",
-                NB._config_values(solver_config()),
-            )
-        )
-        ints[K.I_LP], ints[K.I_LE], ints[K.I_LI], ints[K.I_UP], ints[K.I_UE], ints[K.I_UI] = (
-            ls, le, li, us, ue, ui
-        )  # fmt: skip
-        floats[K.F_LX], floats[K.F_UX], floats[K.F_UD] = lx, ux, ud
-        floats[K.F_META][K.M_FACTOR_KIND] = K.FACTOR_SPARSE
+    def iterations(pools):
         x = np.zeros(n)
         tol = solver_config().solve_rtol * (1.0 - gamma) * max(1.0, np.abs(b).max())
         its, ok = K.gmres(
-            ip, ix, dx, n_a, True, new, none, gamma, False, tuple(ints), tuple(floats), b, x,
-            tol, solver_config().numba_gmres_cycles, solver_config().numba_gmres_restart,
+            ip, ix, dx, n_a, True, new, none, gamma, False, NS.IluFactor(*pools), b, x, tol,
+            solver_config().numba_gmres_cycles, solver_config().numba_gmres_restart,
         )  # fmt: skip
         assert ok
         v = np.linalg.solve(
@@ -250,7 +230,7 @@ def test_warm_soft_calls_stay_exact_with_loose_newton_steps(rng):
     along a NUTS-sized random walk every soft Q is still the fixed point of the soft
     Bellman equation, and the gradient matches central differences of the same function."""
     pytest.importorskip("numba")
-    from pymc_birl.ops.backends import numba_backend
+    from pymc_birl.ops.backends import numba as NB
 
     mdp = envs.gridworld(15, 15, slip=0.1, discount=0.9)  # 225 states: ILU + GMRES
     assert mdp.n_states > solver_config().numba_dense_max_states_soft
@@ -260,7 +240,7 @@ def test_warm_soft_calls_stay_exact_with_loose_newton_steps(rng):
     w = rng.normal(size=(mdp.n_states, mdp.n_actions))
     f = pytensor.function([r], [q, pt.grad((q * w).sum(), r)], mode="NUMBA")
     x = rng.normal(scale=0.3, size=mdp.n_states)
-    numba_backend.clear_cache()
+    NB.clear_cache()
     f(x)
     for _ in range(8):
         x = x + rng.normal(scale=3e-2, size=x.size)
@@ -280,22 +260,23 @@ def test_the_solver_is_dense_up_to_each_operators_threshold(rng, side, bellman, 
     """The soft operator refactors at every Newton step, so it leaves the dense LU for ILUT +
     GMRES at fewer states than the hard one; either way the answer is the exact Q*."""
     pytest.importorskip("numba")
-    from pymc_birl.ops.backends import numba_backend
+    from pymc_birl.ops.backends import numba as NB
+    from pymc_birl.ops.backends.numba import state as NS
 
     mdp = envs.gridworld(side, side, slip=0.1, discount=0.9)
-    limit = numba_backend._dense_max_states(bellman)
+    limit = NS._dense_max_states(bellman)
     assert (mdp.n_states <= limit) == dense  # the cases straddle the thresholds
     r = pt.vector("r")
     q = q_star(mdp, r, bellman=bellman, beta=5.0)
     f = pytensor.function([r], q, mode="NUMBA")
-    numba_backend.clear_cache()
+    NB.clear_cache()
     x = rng.normal(scale=0.3, size=mdp.n_states)
     for _ in range(3):
         x = x + rng.normal(scale=3e-2, size=x.size)
         got = f(x)
         assert P.bellman_residual(mdp, x, got, bellman=bellman, beta=5.0) < 1e-10
     key = f"{bellman}:{mdp.n_states}x"
-    (stats,) = [s for k, s in numba_backend.solver_stats().items() if key in k]
+    (stats,) = [s for k, s in NB.solver_stats().items() if key in k]
     assert (stats["krylov_iterations"] == 0) == dense
 
 
@@ -306,7 +287,7 @@ def test_the_residual_and_its_rounding_floor_match_their_definitions(rng, hard, 
     ``16 eps max(|b| + |x| + gamma |P| |x|)`` from one pass over ``P``; both against dense
     products, for deterministic and stochastic policies and for ``M`` and ``M^T``."""
     pytest.importorskip("numba")
-    from pymc_birl.ops.backends import _numba_kernels as K
+    from pymc_birl.ops.backends.numba import kernels as K
 
     gamma = 0.95
     mdp, ip, ix, dx = _gridworld_csr(6, gamma)
@@ -351,8 +332,8 @@ def test_the_next_forward_starts_from_the_gradients_product_with_t(rng, bellman,
     the next forward starts from it instead of multiplying again. It must be exactly T V,
     be dropped once V changes, and leave every answer the exact fixed point."""
     pytest.importorskip("numba")
-    from pymc_birl.ops.backends import _numba_kernels as K
-    from pymc_birl.ops.backends import numba_backend as NB
+    from pymc_birl.ops.backends import numba as NB
+    from pymc_birl.ops.backends.numba import state as NS
 
     mdp = envs.gridworld(side, side, slip=0.1, discount=0.95)
     beta = 5.0
@@ -367,9 +348,9 @@ def test_the_next_forward_starts_from_the_gradients_product_with_t(rng, bellman,
     t = sp.csr_matrix(mdp.continuation_matrix).reshape(-1, mdp.n_states)
 
     def state():
-        (states,) = NB._STATES.values()
-        (st,) = states.values()
-        return st[1]
+        (states,) = NS._STATES.values()
+        (entry,) = states.values()
+        return entry.state
 
     x = rng.normal(scale=0.3, size=mdp.n_states)
     for step, fn in enumerate([with_grad, forward_only, forward_only, with_grad, with_grad]):
@@ -377,9 +358,9 @@ def test_the_next_forward_starts_from_the_gradients_product_with_t(rng, bellman,
         out = fn(x)
         got_q = out[0] if fn is with_grad else out
         assert P.bellman_residual(mdp, x, got_q, bellman=bellman, beta=beta) < 1e-10, step
-        floats = state()
+        st = state()
         if fn is with_grad:
-            assert floats[K.F_META][K.M_TV_VALID] == 1.0
-            np.testing.assert_allclose(floats[K.F_TV], t @ floats[K.F_V], rtol=0, atol=1e-12)
+            assert st.meta[0]["tv_valid"]
+            np.testing.assert_allclose(st.tv, t @ st.v, rtol=0, atol=1e-12)
         else:
-            assert floats[K.F_META][K.M_TV_VALID] == 0.0
+            assert not st.meta[0]["tv_valid"]

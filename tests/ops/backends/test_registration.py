@@ -77,7 +77,7 @@ def test_numba_state_is_per_thread_and_clearable():
     pytest.importorskip("numba")
     import threading
 
-    from pymc_birl.ops.backends import numba_backend
+    from pymc_birl.ops.backends import numba as numba_backend
 
     mdp = envs.gridworld(12, 12, slip=0.1, discount=0.95)
     r = pt.vector("r")
@@ -103,7 +103,7 @@ def test_numba_state_lookup_pins_each_threads_python_state_once(monkeypatch):
     pytest.importorskip("numba")
     import threading
 
-    from pymc_birl.ops.backends import numba_backend
+    from pymc_birl.ops.backends.numba import native
 
     calls = []
 
@@ -113,7 +113,7 @@ def test_numba_state_lookup_pins_each_threads_python_state_once(monkeypatch):
             calls.append(threading.get_ident())
             return 1
 
-    monkeypatch.setattr(numba_backend.ctypes, "pythonapi", FakeApi)
+    monkeypatch.setattr(native.ctypes, "pythonapi", FakeApi)
     mdp = envs.gridworld(3, 3, slip=0.1)
     r = pt.vector("r")
     f = pytensor.function([r], q_star(mdp, r), mode="NUMBA")

@@ -4,10 +4,10 @@ Everything here is ``@njit(cache=True)`` and takes plain arrays: no closures ove
 would freeze them into read-only constants) and no global state. Helpers called in inner
 loops are plain ``njit`` functions, which LLVM inlines: numba's own ``inline="always"`` (IR
 inlining) keeps LLVM from optimising ILUT's elimination loop as a whole and made it several
-times slower (``benchmarks/bench_backends.py op`` times the factorisation). The per-thread
-warm starts and factorisations live in Python-owned arrays that
-:mod:`pymc_birl.ops.backends.numba_backend` hands to these kernels (see :data:`INTS` and
-:data:`FLOATS` for the layout).
+times slower (``benchmarks/bench_backends.py op`` times the factorisation). The kernels
+know nothing of the solver's per-thread state (:mod:`pymc_birl.ops.backends.numba.state`):
+the drivers (:mod:`pymc_birl.ops.backends.numba.drivers`) hand them its arrays, and
+:func:`gmres` reads its preconditioner from an ``IluFactor`` by field name.
 
 Linear algebra
     Every exact policy evaluation solves ``M x = b`` with ``M = I - gamma P_pi`` (and the
@@ -38,93 +38,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-# ---------------------------------------------------------------------- state layout
-# Integer arrays of a thread's state (a UniTuple of int64[::1]).
-I_ACTIONS = 0  # (S,) last optimal actions (hard)
-# The ILU factor's rows live in pools: row i of L is li/lx[ls[i]:le[i]] (unit diagonal not
-# stored), row i of U is ui/ux[us[i]:ue[i]] (diagonal apart). A patch appends its rows after
-# the used part of a pool (M_L_USED, M_U_USED) instead of copying the factor.
-I_LP = 1  # (S,) L row starts
-I_LI = 2  # L pool: column indices
-I_UP = 3  # (S,) U row starts
-I_UI = 4  # U pool: column indices
-I_F_ACTIONS = 5  # (S,) actions of the policy the factor was built for (hard)
-I_T_INDPTR = 6  # continuation matrix, CSR row pointers (S*A + 1)
-I_T_INDICES = 7  # continuation matrix, CSR column indices
-I_LE = 8  # (S,) L row ends
-I_UE = 9  # (S,) U row ends
-N_INTS = 10
-
-# Float arrays of a thread's state (a UniTuple of float64[::1]).
-F_V = 0  # (S,) last V
-F_Q = 1  # (S*A,) copy of the last Q returned by the forward
-F_Y = 2  # (S,) last adjoint solution (warm start of the transposed solve)
-F_META = 3  # (N_META,) scalars, see M_* below
-F_LX = 4  # L pool: values
-F_UX = 5  # U pool: values (off-diagonal)
-F_UD = 6  # reciprocals of U's diagonal
-F_DENSE_LU = 7  # (S*S,) in-place dense LU (dense mode)
-F_F_PROBS = 8  # (S*A,) policy probabilities the factor was built for (soft)
-F_T_DATA = 9  # continuation matrix, CSR values
-F_POLICY = 10  # (S*A,) policy of the last forward solution
-F_KEEP = 11  # (S,) 1.0 for non-terminal states, 0.0 for terminal ones
-F_TV = 12  # (S*A,) T V of the stored V (written by the gradient call, see M_TV_VALID)
-N_FLOATS = 13
-
-# Entries of the meta array.
-M_HAS_WARM = 0  # a previous forward solution is stored
-M_HAS_FACTOR = 1  # a factor is stored
-M_FACTOR_KIND = 2  # 1 dense, 2 sparse
-M_F_GAMMA = 3  # discount of the stored factor
-M_EXCESS = 4  # GMRES iterations beyond a fresh factor's since the last factorisation
-M_BUDGET = 5  # a factorisation's cost in GMRES iterations (estimated from operation counts)
-M_HAS_Y = 6  # F_Y holds an earlier adjoint solution
-M_N_FACTOR = 7  # factorisations so far (statistics)
-M_N_SOLVES = 8  # linear solves so far
-M_N_KRYLOV = 9  # GMRES iterations so far
-M_LAST_ITERS = 10  # policy-iteration / Newton iterations of the last forward
-M_F_HARD = 11  # the stored factor is of a deterministic policy
-M_CALLS = 12  # forward calls so far
-M_GRAD_CALLS = 13  # gradient calls so far
-M_GRAD_MATCHED = 14  # gradient calls that found their forward solution
-M_REFACTOR = 15  # 1: refactor before the next sparse solve
-M_DROP = 16  # drop tolerance of the stored ILU factor
-M_BASE_ITERS = 17  # GMRES iterations of the first solve with the stored factor (-1: none yet)
-M_DENSE_MODE = 18  # 1: dense LU solves (small S or variable dynamics), 0: ILU + GMRES
-M_N_PATCH = 19  # factors patched in the rows where a deterministic policy changed (statistics)
-M_L_USED = 20  # entries of the L pool in use (the rest is room for patched rows)
-M_U_USED = 21  # entries of the U pool in use
-M_TV_VALID = 22  # 1: F_TV is T F_V (the next forward starts from it without a product)
-M_LAST_WARM = 23  # 1: the last forward started from a warm start (statistics)
-# The solver's tunables (pymc_birl.ops.solver.SolverConfig), written into each state when
-# it is created: read at run time, never compiled in as constants (code loaded from the
-# disk cache would otherwise keep the values it was compiled with).
-M_C_TIE_SLACK = 24
-M_C_MAX_PI = 25
-M_C_MAX_NEWTON = 26
-M_C_SOFT_TOL = 27
-M_C_STALL_TOL = 28
-M_C_STALL_RATIO = 29
-M_C_SOLVE_RTOL = 30
-M_C_LOOSE_RTOL = 31
-M_C_ADJOINT_RTOL = 32
-M_C_FORCING_MAX = 33
-M_C_MAX_STALE = 34
-M_C_PATCH_DEPTH = 35
-M_C_WORK_COST = 36
-M_C_ROW_COST = 37
-M_C_ILU_DROP = 38
-M_C_ILU_RETRY = 39
-M_C_GMRES_RESTART = 40
-M_C_GMRES_CYCLES = 41
-# 1: the next forward starts exactly from the stored policy (set when the warm-start
-# protocol restores it): no predictive greedy step and no loose first evaluation, so its
-# policy-iteration rounds are those of plain policy iteration, as in the C solver
-M_EXACT_WARM = 42
-N_META = 43
-
-FACTOR_DENSE = 1.0
-FACTOR_SPARSE = 2.0
+from pymc_birl.ops.backends.numba import cache as _cache  # noqa: F401  (before any @njit)
 
 _EPS = np.finfo(np.float64).eps
 
@@ -666,17 +580,20 @@ def _compact_pool(start, end, idx, val, skip):
 
 
 @numba.njit(cache=True)
-def ilu_solve(ints, floats, b, out, transpose):
-    """Apply the stored ILU factor's inverse: ``out = (L U)^{-1} b`` (or ``(L U)^{-T} b``)."""
-    ls = ints[I_LP]
-    le = ints[I_LE]
-    li = ints[I_LI]
-    us = ints[I_UP]
-    ue = ints[I_UE]
-    ui = ints[I_UI]
-    lx = floats[F_LX]
-    ux = floats[F_UX]
-    ud = floats[F_UD]
+def ilu_solve(factor, b, out, transpose):
+    """Apply an ILU factor's inverse: ``out = (L U)^{-1} b`` (or ``(L U)^{-T} b``).
+
+    ``factor`` is an :class:`~pymc_birl.ops.backends.numba.state.IluFactor`.
+    """
+    ls = factor.l_start
+    le = factor.l_end
+    li = factor.l_cols
+    lx = factor.l_vals
+    us = factor.u_start
+    ue = factor.u_end
+    ui = factor.u_cols
+    ux = factor.u_vals
+    ud = factor.u_inv_diag
     n = b.size
     if not transpose:
         for i in range(n):  # L y = b
@@ -703,49 +620,6 @@ def ilu_solve(ints, floats, b, out, transpose):
             if xi != 0.0:
                 for p in range(_U(ls[i]), _U(le[i])):
                     out[_U(li[p])] -= lx[p] * xi
-
-
-@numba.njit(cache=True)
-def apply_factor(ints, floats, b, out, transpose):
-    """Apply the stored factor's inverse (dense LU or sparse ILU) to ``b``."""
-    meta = floats[F_META]
-    if meta[M_FACTOR_KIND] == FACTOR_DENSE:
-        dense_lu_solve(floats[F_DENSE_LU], b.size, b, out, transpose)
-    else:
-        ilu_solve(ints, floats, b, out, transpose)
-
-
-@numba.njit(cache=True)
-def with_factor(ints, floats, ls, le, li, us, ue, ui, lx, ux, ud):
-    """The state tuples with the sparse factor's arrays replaced."""
-    new_ints = (
-        ints[I_ACTIONS],
-        ls,
-        li,
-        us,
-        ui,
-        ints[I_F_ACTIONS],
-        ints[I_T_INDPTR],
-        ints[I_T_INDICES],
-        le,
-        ue,
-    )
-    new_floats = (
-        floats[F_V],
-        floats[F_Q],
-        floats[F_Y],
-        floats[F_META],
-        lx,
-        ux,
-        ud,
-        floats[F_DENSE_LU],
-        floats[F_F_PROBS],
-        floats[F_T_DATA],
-        floats[F_POLICY],
-        floats[F_KEEP],
-        floats[F_TV],
-    )
-    return new_ints, new_floats
 
 
 # ---------------------------------------------------------------------- GMRES
@@ -837,8 +711,7 @@ def gmres(
     probs,
     gamma,
     transpose,
-    ints,
-    floats,
+    factor,
     b,
     x,
     tol,
@@ -847,10 +720,10 @@ def gmres(
 ):
     """Right-preconditioned restarted GMRES for ``M x = b`` (or ``M^T x = b``).
 
-    The preconditioner is the stored factor (of an earlier policy). ``x`` holds the initial
-    guess and receives the solution. Converged means a sup-norm residual of at most
-    ``max(tol, rounding floor)``; at most ``max_cycles`` restart cycles of ``restart``
-    iterations are run.
+    The preconditioner is ``factor``, the ILU factor (an ``IluFactor``) of an earlier
+    policy's ``M``. ``x`` holds the initial guess and receives the solution. Converged
+    means a sup-norm residual of at most ``max(tol, rounding floor)``; at most
+    ``max_cycles`` restart cycles of ``restart`` iterations are run.
 
     Returns
     -------
@@ -887,7 +760,7 @@ def gmres(
         hess[:, :] = 0.0
         k = 0
         for j in range(m):
-            apply_factor(ints, floats, basis[j], zs[j], transpose)
+            ilu_solve(factor, basis[j], zs[j], transpose)
             apply_m(indptr, indices, data, n_a, hard, actions, probs, gamma, transpose, zs[j], w)
             total += 1
             for i in range(j + 1):  # modified Gram-Schmidt
@@ -970,3 +843,30 @@ def one_hot(actions, n_a, out):
     out[:] = 0.0
     for s in range(actions.size):
         out[s * n_a + actions[s]] = 1.0
+
+
+@numba.njit(cache=True, inline="always")
+def dense_to_csr(t, keep, n_s, n_a):
+    """CSR (rows ``s * A + a``) of dense ``(S, A, S)`` transitions, terminal rows zeroed."""
+    nnz = 0
+    for s in range(n_s):
+        if keep[s] != 0.0:
+            for a in range(n_a):
+                for j in range(n_s):
+                    if t[s, a, j] != 0.0:
+                        nnz += 1
+    indptr = np.zeros(n_s * n_a + 1, dtype=np.int64)
+    indices = np.empty(nnz, dtype=np.int64)
+    data = np.empty(nnz)
+    k = 0
+    for s in range(n_s):
+        for a in range(n_a):
+            if keep[s] != 0.0:
+                for j in range(n_s):
+                    x = t[s, a, j]
+                    if x != 0.0:
+                        indices[k] = j
+                        data[k] = x
+                        k += 1
+            indptr[s * n_a + a + 1] = k
+    return indptr, indices, data
