@@ -10,7 +10,7 @@ new ones) and returns ``(fig, ax)``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Literal, cast
 
 import matplotlib.pyplot as plt
@@ -37,7 +37,13 @@ from pymc_birl.mdp.planning import as_policy_matrix
 if TYPE_CHECKING:  # arviz is slow to import, and only the hints need it here
     from arviz import InferenceData
 
-__all__ = ["plot_reward_map", "plot_policy", "plot_action_match", "plot_cvar_tradeoff"]
+__all__ = [
+    "plot_reward_map",
+    "plot_policy",
+    "plot_action_match",
+    "plot_cvar_tradeoff",
+    "plot_learning_curves",
+]
 
 _WALL_COLOR = "#3a3a3a"
 _NO_DATA_COLOR = "#d9d9d9"
@@ -640,4 +646,115 @@ def plot_cvar_tradeoff(
     ax.set_ylabel("Posterior expected value")
     ax.set_title("Risk / return trade-off of BROIL policies")
     ax.grid(alpha=0.3)
+    return fig, ax
+
+
+def _learning_curve_rows(name: str, runs: Any, metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(seeds, rounds)`` values of ``metric`` of one strategy, and the query counts."""
+    if isinstance(runs, xr.Dataset) or hasattr(runs, "to_dataset"):
+        runs = [runs]
+    datasets = []
+    for run in runs:
+        ds = run.to_dataset() if hasattr(run, "to_dataset") else run
+        if not isinstance(ds, xr.Dataset) or metric not in ds or "round" not in ds.dims:
+            raise TypeError(
+                f"results_by_strategy[{name!r}]: expected Datasets with a 'round' dim and a "
+                f"{metric!r} variable (ActiveLearningResult.to_dataset()), got "
+                f"{type(run).__name__}"
+            )
+        datasets.append(ds)
+    if not datasets:
+        raise ValueError(f"results_by_strategy[{name!r}] holds no runs")
+    n_rounds = min(ds.sizes["round"] for ds in datasets)
+    values = np.stack([ds[metric].values[:n_rounds].astype(float) for ds in datasets])
+    first = datasets[0]
+    x = first["n_queries"].values[:n_rounds] if "n_queries" in first.coords else np.arange(n_rounds)
+    return values, np.asarray(x, dtype=float)
+
+
+def plot_learning_curves(
+    results_by_strategy: Mapping[str, Any],
+    *,
+    metric: str = "policy_loss",
+    band: Literal["se", "quantile", "none"] = "se",
+    quantiles: tuple[float, float] = (0.25, 0.75),
+    log_y: bool = False,
+    ax: Axes | None = None,
+) -> tuple[Figure, Axes]:
+    """Policy loss against the number of queries, one line per strategy, bands over seeds.
+
+    Parameters
+    ----------
+    results_by_strategy : mapping of str to Dataset, ActiveLearningResult or a sequence of them
+        For each strategy, its runs (one per seed): the results of
+        :func:`pymc_birl.active_learning.run_active_learning` or their ``.to_dataset()``.
+        Runs of different lengths are cut to the shortest.
+    metric : str
+        The variable on the y axis (``"policy_loss"``, ``"value_at_risk_bound"``, ...).
+    band : {"se", "quantile", "none"}
+        ``"se"``: the mean over seeds with a band of plus or minus one standard error;
+        ``"quantile"``: the median with a band between ``quantiles``; ``"none"``: the mean.
+    quantiles : (float, float)
+        The band's quantiles for ``band="quantile"``.
+    log_y : bool
+        A logarithmic y axis.
+    ax : Axes, optional
+        Where to draw (default: a new figure).
+
+    Returns
+    -------
+    fig, ax
+        The figure and the axes drawn on; one line (``ax.lines``) and, with more than one
+        seed and a band, one filled band (``ax.collections``) per strategy, in order.
+
+    Raises
+    ------
+    ValueError
+        For an empty ``results_by_strategy``, an unknown ``band`` or bad ``quantiles``.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import numpy as np, xarray as xr
+    >>> from pymc_birl.analysis.plots import plot_learning_curves
+    >>> run = lambda loss: xr.Dataset({"policy_loss": ("round", loss)},
+    ...                               coords={"round": np.arange(len(loss))})
+    >>> fig, ax = plot_learning_curves({"random": [run([3, 2, 2]), run([3, 3, 1])],
+    ...                                 "entropy": [run([3, 1, 0]), run([3, 1, 1])]})
+    >>> len(ax.lines), len(ax.collections)
+    (2, 2)
+    """
+    if not isinstance(results_by_strategy, Mapping) or not results_by_strategy:
+        raise ValueError("results_by_strategy must be a non-empty mapping of strategy to runs")
+    if band not in ("se", "quantile", "none"):
+        raise ValueError(f"band must be 'se', 'quantile' or 'none', got {band!r}")
+    lo_q, hi_q = (float(q) for q in quantiles)
+    if not 0.0 <= lo_q < hi_q <= 1.0:
+        raise ValueError(
+            f"quantiles must be (low, high) with 0 <= low < high <= 1, got {quantiles}"
+        )
+    fig, ax = _new_axes(ax, 1, (6.0, 4.0))
+    for i, (name, runs) in enumerate(results_by_strategy.items()):
+        values, x = _learning_curve_rows(str(name), runs, metric)
+        n = values.shape[0]
+        color = f"C{i % 10}"
+        if band == "quantile":
+            centre = np.nanmedian(values, axis=0)
+            low, high = np.nanquantile(values, [lo_q, hi_q], axis=0)
+        else:
+            centre = np.nanmean(values, axis=0)
+            se = np.nanstd(values, axis=0, ddof=1) / np.sqrt(n) if n > 1 else 0.0 * centre
+            low, high = centre - se, centre + se
+        ax.plot(x, centre, color=color, marker="o", markersize=3, label=f"{name} (n={n})")
+        if band != "none" and n > 1:
+            ax.fill_between(x, low, high, color=color, alpha=0.2, linewidth=0)
+    ax.set_xlabel("Queries")
+    what = {"se": "mean ± s.e.", "quantile": f"median, {lo_q:g}-{hi_q:g} quantiles", "none": "mean"}
+    ax.set_ylabel(f"{metric.replace('_', ' ')} ({what[band]} over seeds)")
+    if log_y:
+        ax.set_yscale("log")
+    ax.set_title("Active learning curves")
+    ax.grid(alpha=0.3)
+    ax.legend(frameon=False)
     return fig, ax

@@ -18,6 +18,7 @@ from pymc_birl import Demonstrations, TabularMDP, envs  # noqa: E402
 from pymc_birl.analysis.plots import (  # noqa: E402
     plot_action_match,
     plot_cvar_tradeoff,
+    plot_learning_curves,
     plot_policy,
     plot_reward_map,
 )
@@ -242,3 +243,72 @@ def test_old_argument_order_warns_and_draws_the_same(rng, name):
             )
     with pytest.raises(TypeError, match="TabularMDP"):
         function(data, data)
+
+
+# ---------------------------------------------------------------------- learning curves
+def _curve(loss):
+    loss = np.asarray(loss, dtype=float)
+    rounds = np.arange(loss.size)
+    return xr.Dataset(
+        {"policy_loss": ("round", loss), "value_at_risk_bound": ("round", 2 * loss)},
+        coords={"round": rounds, "n_queries": ("round", rounds)},
+    )
+
+
+def test_learning_curves_lines_and_bands(rng):
+    runs = {
+        "random": [_curve(rng.uniform(1, 2, 6)) for _ in range(4)],
+        "entropy": [_curve(rng.uniform(0, 1, 6)) for _ in range(4)],
+        "one seed": _curve(np.linspace(1, 0, 6)),
+    }
+    fig, ax = plot_learning_curves(runs)
+    _render(fig)
+    assert fig is ax.figure
+    assert len(ax.lines) == 3
+    assert len(ax.collections) == 2  # no band for a single seed
+    # the line is the mean over seeds, the band +- one standard error
+    values = np.stack([r["policy_loss"].values for r in runs["random"]])
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), values.mean(0))
+    np.testing.assert_allclose(ax.lines[0].get_xdata(), np.arange(6))
+    se = values.std(0, ddof=1) / 2
+    path = ax.collections[0].get_paths()[0].vertices
+    assert np.isclose(path[:, 1].max(), (values.mean(0) + se).max())
+    assert np.isclose(path[:, 1].min(), (values.mean(0) - se).min())
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "random (n=4)",
+        "entropy (n=4)",
+        "one seed (n=1)",
+    ]
+
+
+def test_learning_curves_quantiles_metric_and_given_axes(rng):
+    fig0, ax0 = plt.subplots()
+    runs = {"var": [_curve(rng.uniform(0, 1, 5)) for _ in range(5)]}
+    fig, ax = plot_learning_curves(
+        runs, metric="value_at_risk_bound", band="quantile", quantiles=(0.1, 0.9), ax=ax0
+    )
+    assert (fig, ax) == (fig0, ax0)
+    values = np.stack([r["value_at_risk_bound"].values for r in runs["var"]])
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), np.median(values, 0))
+    assert len(ax.collections) == 1
+
+    # runs of different lengths are cut to the shortest; objects with to_dataset() count
+    class _Result:
+        def to_dataset(self):
+            return _curve([1.0, 0.5])
+
+    _, ax = plot_learning_curves({"a": [_curve([1, 0.5, 0.2]), _Result()]}, band="none")
+    assert ax.lines[0].get_xdata().size == 2 and not ax.collections
+
+
+def test_learning_curves_bad_input():
+    with pytest.raises(ValueError, match="results_by_strategy"):
+        plot_learning_curves({})
+    with pytest.raises(ValueError, match="band"):
+        plot_learning_curves({"a": _curve([1.0])}, band="hdi")
+    with pytest.raises(ValueError, match="quantiles"):
+        plot_learning_curves({"a": _curve([1.0])}, band="quantile", quantiles=(0.9, 0.1))
+    with pytest.raises(TypeError, match="results_by_strategy"):
+        plot_learning_curves({"a": [np.ones(3)]})
+    with pytest.raises(TypeError, match="policy_loss"):
+        plot_learning_curves({"a": xr.Dataset({"x": ("round", [1.0])})})
