@@ -330,3 +330,37 @@ def test_dirichlet_transitions_are_accepted_in_float64_and_float32(rng):
     big = envs.random_mdp(200, 2, 200, rng=0, discount=0.9)
     t_big = rng.dirichlet(np.full(200, 0.5), size=(200, 2)).astype(np.float32)
     q_star(big, np.zeros(200), transition_matrix=t_big)
+
+
+def test_transition_data_checked_after_set_data(rng):
+    import pymc as pm
+
+    mdp = envs.chain(3)
+    good, bad = _bad_rows(rng)
+    with pm.Model() as model:
+        t = pm.Data("t", good)
+        r = pm.Normal("r", shape=3)
+        pm.Potential("q", q_star(mdp, r, transition_matrix=t).sum())
+    logp = model.compile_logp()
+    point = model.initial_point()
+    assert np.isfinite(logp(point))
+    with model:
+        pm.set_data({"t": bad["double"]})
+    with pytest.raises(ValueError, match=r"transition_matrix.*sum to 1 \(tolerance 1e-08\)"):
+        logp(point)
+
+
+def test_jax_checks_compile_without_pytensors_skipping_warning(rng):
+    # pytensor's own JAX form of CheckAndRaise drops the check with a warning; ours is a
+    # where() that gives NaN
+    pytest.importorskip("jax")
+    import warnings
+
+    mdp = envs.chain(3)
+    r, t = pt.vector("r"), pt.tensor3("t")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        f = pytensor.function([r, t], q_star(mdp, r, transition_matrix=t), mode="JAX")
+    assert not [w for w in caught if "Skipping" in str(w.message)]
+    assert "CheckedOrNaN" not in str(f.maker.fgraph.toposort())
+    assert np.isfinite(f(np.zeros(3), _valid_t(rng))).all()
