@@ -16,6 +16,12 @@ score is a more useful query (``score.idxmax("state")`` is the state to ask abou
 - :func:`trajectory_information_gain`: the expected information gain of a whole
   demonstration of ``horizon`` steps from each start state, by nested Monte Carlo, with its
   Monte Carlo standard error (Bajgar et al. 2025).
+- :func:`start_distribution_information_gain`: the same for a demonstration whose start
+  state is drawn from a distribution (a query over a continuous family of start
+  distributions).
+- :func:`bayesian_optimization`: maximise any such score over a continuous query parameter
+  (a start-distribution parameter, an environment parameter ``xi``) with a Gaussian-process
+  surrogate and expected improvement, for when scoring every candidate is too expensive.
 
 The draws may carry ``weights`` (non-negative, normalised to sum to one), so that a finite
 set of reward hypotheses with prior or posterior probabilities is scored exactly; without
@@ -38,11 +44,16 @@ states; with terminal states a shift changes the value of ending early, and so t
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, cast
 
 import numpy as np
+import scipy.linalg
+import scipy.optimize
 import scipy.sparse as sp
+import scipy.stats
 import xarray as xr
 from numpy.typing import ArrayLike
 from scipy.special import logsumexp, xlogy
@@ -68,6 +79,8 @@ __all__ = [
     "action_information_gain",
     "value_at_risk_scores",
     "trajectory_information_gain",
+    "start_distribution_information_gain",
+    "bayesian_optimization",
 ]
 
 Bellman = Literal["hard", "soft"]
@@ -812,4 +825,326 @@ def trajectory_information_gain(
             "state_index": ("state", starts),
         },
         attrs={"horizon": horizon, "n_outer": n_outer, "n_draws": n, "bellman": bellman},
+    )
+
+
+def start_distribution_information_gain(
+    mdp: TabularMDP,
+    posterior: Posterior,
+    start_dist: ArrayLike,
+    *,
+    horizon: int,
+    n_outer: int = 256,
+    beta: float | ArrayLike | None = None,
+    bellman: Bellman = "hard",
+    weights: ArrayLike | None = None,
+    var_name: str = "reward",
+    beta_var_name: str = "beta",
+    max_draws: int | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> xr.Dataset:
+    """Expected information gain of a demonstration whose start state is drawn from ``mu``.
+
+    The start state ``s ~ mu`` is drawn independently of the reward and observed with the
+    trajectory, so the information gain is the ``mu``-average of the per-state gains,
+    ``EIG(mu) = sum_s mu(s) EIG(s)``. It is estimated by stratification: ``n_outer``
+    nested Monte Carlo trajectories from every state of ``mu``'s support
+    (:func:`trajectory_information_gain`), combined with the weights ``mu(s)``; the
+    standard error is ``sqrt(sum_s mu(s)^2 se(s)^2)``. With a fixed ``rng`` seed and a
+    fixed support the per-state estimates are the same from call to call, so the estimate
+    is a smooth (linear) function of ``mu``, which suits :func:`bayesian_optimization`
+    over a family of start distributions.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP.
+    posterior : InferenceData, Dataset, DataArray or array_like
+        The reward draws; see :func:`pymc_birl.analysis.posterior.reward_draws`.
+    start_dist : array_like (S,)
+        The start-state distribution ``mu``: non-negative, summing to one.
+    horizon, n_outer, beta, bellman, weights, var_name, beta_var_name, max_draws, rng
+        As for :func:`trajectory_information_gain`.
+
+    Returns
+    -------
+    xarray.Dataset
+        Scalars ``information_gain`` (nats) and ``standard_error``; ``attrs`` as
+        :func:`trajectory_information_gain`'s.
+
+    Raises
+    ------
+    ValueError
+        For a ``start_dist`` of the wrong shape, negative, non-finite or not summing to one,
+        and the errors of :func:`trajectory_information_gain`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import envs
+    >>> from pymc_birl.analysis.active import start_distribution_information_gain
+    >>> mdp = envs.chain(3, slip=0.0)
+    >>> draws = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    >>> eig = start_distribution_information_gain(mdp, draws, [0.5, 0.5, 0.0], horizon=3,
+    ...                                           beta=5.0, rng=0)
+    >>> bool(eig["information_gain"] > 0.5), eig["information_gain"].dims
+    (True, ())
+    """
+    mdp = check_mdp(mdp)
+    mu = np.asarray(start_dist, dtype=float)
+    if mu.shape != (mdp.n_states,):
+        raise ValueError(
+            f"start_dist must have one probability per state, shape ({mdp.n_states},), got "
+            f"{mu.shape}"
+        )
+    if not np.all(np.isfinite(mu)) or np.any(mu < 0) or not np.isclose(mu.sum(), 1.0):
+        raise ValueError("start_dist must be non-negative and finite and sum to one")
+    support = np.flatnonzero(mu > 0)
+    eig = trajectory_information_gain(
+        mdp,
+        posterior,
+        support,
+        horizon=horizon,
+        n_outer=n_outer,
+        beta=beta,
+        bellman=bellman,
+        weights=weights,
+        var_name=var_name,
+        beta_var_name=beta_var_name,
+        max_draws=max_draws,
+        rng=rng,
+    )
+    w = mu[support]
+    gain = float(w @ eig["information_gain"].values)
+    error = float(np.sqrt(np.sum((w * eig["standard_error"].values) ** 2)))
+    return xr.Dataset({"information_gain": gain, "standard_error": error}, attrs=dict(eig.attrs))
+
+
+# ---------------------------------------------------------------------- Bayesian optimisation
+def _matern52(a: np.ndarray, b: np.ndarray, length: np.ndarray) -> np.ndarray:
+    d = np.sqrt(np.maximum((((a[:, None, :] - b[None, :, :]) / length) ** 2).sum(-1), 0.0))
+    r = np.sqrt(5.0) * d
+    return (1.0 + r + r * r / 3.0) * np.exp(-r)
+
+
+class _GP:
+    """A zero-mean GP on standardised outputs: Matern 5/2 with ARD length scales."""
+
+    def __init__(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        known_var: np.ndarray,
+        restarts: int,
+        rng: np.random.Generator,
+    ) -> None:
+        self.x = x
+        self.mean, self.scale = float(y.mean()), float(y.std()) or 1.0
+        self.y = (y - self.mean) / self.scale
+        self.known = known_var / self.scale**2
+        d = x.shape[1]
+        # log length scales, log signal variance, log noise variance
+        bounds = [(np.log(0.02), np.log(5.0))] * d + [(np.log(0.05), np.log(20.0))]
+        bounds += [(np.log(1e-8), np.log(1.0))]
+        starts = [np.r_[np.full(d, np.log(0.3)), 0.0, np.log(1e-4)]]
+        starts += [np.array([rng.uniform(lo, hi) for lo, hi in bounds]) for _ in range(restarts)]
+        best = None
+        for theta0 in starts:
+            res = scipy.optimize.minimize(self._nll, theta0, method="L-BFGS-B", bounds=bounds)
+            if best is None or res.fun < best.fun:
+                best = res
+        assert best is not None
+        self._set(best.x)
+
+    def _factor(self, theta: np.ndarray) -> tuple[Any, np.ndarray]:
+        d = self.x.shape[1]
+        length, signal, noise = np.exp(theta[:d]), np.exp(theta[d]), np.exp(theta[d + 1])
+        k = signal * _matern52(self.x, self.x, length)
+        k[np.diag_indices_from(k)] += noise + self.known + 1e-10
+        chol = scipy.linalg.cho_factor(k, lower=True)
+        return chol, scipy.linalg.cho_solve(chol, self.y)
+
+    def _nll(self, theta: np.ndarray) -> float:
+        try:
+            chol, alpha = self._factor(theta)
+        except np.linalg.LinAlgError:
+            return 1e10
+        return float(0.5 * self.y @ alpha + np.log(np.diag(chol[0])).sum())
+
+    def _set(self, theta: np.ndarray) -> None:
+        d = self.x.shape[1]
+        self.length, self.signal = np.exp(theta[:d]), float(np.exp(theta[d]))
+        self.noise = float(np.exp(theta[d + 1]))
+        self.chol, self.alpha = self._factor(theta)
+
+    def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean and sd of the latent function (original units) at ``x``."""
+        ks = self.signal * _matern52(x, self.x, self.length)
+        mean = ks @ self.alpha
+        v = scipy.linalg.cho_solve(self.chol, ks.T)
+        var = np.maximum(self.signal - np.einsum("ij,ji->i", ks, v), 1e-12)
+        return self.mean + self.scale * mean, self.scale * np.sqrt(var)
+
+
+def _expected_improvement(mean: np.ndarray, sd: np.ndarray, best: float, xi: float) -> np.ndarray:
+    z = (mean - best - xi) / sd
+    return (mean - best - xi) * scipy.stats.norm.cdf(z) + sd * scipy.stats.norm.pdf(z)
+
+
+def bayesian_optimization(
+    objective: Callable[[np.ndarray], Any],
+    bounds: ArrayLike,
+    *,
+    n_init: int = 4,
+    n_iter: int = 12,
+    xi: float = 0.01,
+    n_candidates: int = 1024,
+    restarts: int = 3,
+    rng: np.random.Generator | int | None = None,
+) -> xr.Dataset:
+    """Maximise an expensive, possibly noisy score over a box with a GP and expected improvement.
+
+    For query spaces too large or continuous to score exhaustively (Bajgar et al. 2025): a
+    parameter ``x`` of the query (the centre of a start-state distribution, an environment
+    parameter ``xi``) whose score, e.g. :func:`start_distribution_information_gain`, costs
+    a nested Monte Carlo run. After ``n_init`` space-filling evaluations (a scrambled Sobol
+    design), each of ``n_iter`` steps fits a Gaussian-process surrogate to the scores so far
+    (zero mean on standardised scores, Matern 5/2 kernel with one length scale per
+    dimension, signal and noise variance by maximum marginal likelihood; a score's own
+    standard error, when the objective returns one, enters as known noise) and evaluates
+    the point of largest expected improvement over the best posterior mean at an evaluated
+    point, ``EI(x) = E[max(f(x) - f_best - xi, 0)]``, found on ``n_candidates`` Sobol
+    points and polished by L-BFGS-B. The result's ``x_best`` is the evaluated point of
+    largest GP posterior mean (with noisy scores the largest observation overrates its
+    point).
+
+    The surrogate is written on scipy, not on ``pymc.gp``: each step refits a GP to a few
+    dozen points, which scipy does in milliseconds, while a PyMC model would be compiled
+    (seconds) per step; the hyperparameters' point estimate is the usual choice in Bayesian
+    optimisation.
+
+    Parameters
+    ----------
+    objective : callable
+        ``objective(x)`` for ``x`` an array of shape ``(d,)``: a float, or a pair
+        ``(value, standard_error)`` (a Dataset with ``information_gain`` and
+        ``standard_error``, as the scores return, works too). Larger is better.
+    bounds : array_like (d, 2)
+        The lower and upper bound of each dimension (a pair for ``d = 1``).
+    n_init : int
+        Initial space-filling evaluations, at least 2.
+    n_iter : int
+        Evaluations chosen by expected improvement, at least 0.
+    xi : float
+        The improvement margin, in units of the scores' standard deviation; larger explores
+        more.
+    n_candidates : int
+        Sobol candidates on which the expected improvement is maximised per step.
+    restarts : int
+        Random restarts of the hyperparameter fit (after one default start).
+    rng : numpy Generator or seed, optional
+        Randomness of the designs and the restarts.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``x`` (dims ``evaluation``, ``parameter``), ``value`` and ``standard_error``
+        (``evaluation``; the order of evaluation, ``n_init + n_iter`` of them), ``x_best``
+        (``parameter``), ``value_best`` (the GP posterior mean there) and ``gp_mean``
+        (``evaluation``, the final surrogate's mean at the evaluated points).
+
+    Raises
+    ------
+    ValueError
+        For bad ``bounds`` (naming the dimension), ``n_init < 2``, ``n_iter < 0`` or an
+        objective value that is not finite.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl.analysis.active import bayesian_optimization
+    >>> res = bayesian_optimization(lambda x: -(x[0] - 0.3) ** 2, [0.0, 1.0], n_iter=8,
+    ...                             rng=0)
+    >>> bool(abs(float(res["x_best"][0]) - 0.3) < 0.05), res.sizes["evaluation"]
+    (True, 12)
+    """
+    box = np.atleast_2d(np.asarray(bounds, dtype=float))
+    if box.ndim != 2 or box.shape[1] != 2:
+        raise ValueError(f"bounds must be (low, high) pairs, shape (d, 2), got {box.shape}")
+    for i, (lo, hi) in enumerate(box):
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise ValueError(f"bounds: dimension {i} needs finite low < high, got ({lo}, {hi})")
+    n_init = _check_positive_int(n_init, "n_init", 2)
+    n_iter = _check_positive_int(n_iter, "n_iter", 0)
+    n_candidates = _check_positive_int(n_candidates, "n_candidates", 1)
+    restarts = _check_positive_int(restarts, "restarts", 0)
+    if not callable(objective):
+        raise TypeError(f"objective must be callable, got {objective!r}")
+    gen = np.random.default_rng(rng)
+    d = box.shape[0]
+    low, width = box[:, 0], box[:, 1] - box[:, 0]
+
+    def sobol(n: int) -> np.ndarray:
+        engine = scipy.stats.qmc.Sobol(d, scramble=True, seed=gen)
+        with warnings.catch_warnings():  # balance needs n = 2^m; any n fills the box well
+            warnings.filterwarnings("ignore", "The balance properties", UserWarning)
+            return engine.random(n)
+
+    def evaluate(u: np.ndarray) -> tuple[float, float]:
+        out = objective(low + width * u)
+        if isinstance(out, xr.Dataset):
+            out = (out["information_gain"], out["standard_error"])
+        if isinstance(out, tuple | list):
+            value, se = float(out[0]), float(out[1])
+        else:
+            value, se = float(out), 0.0
+        if not (np.isfinite(value) and np.isfinite(se) and se >= 0):
+            raise ValueError(f"objective returned {out!r} at {low + width * u}; need finite")
+        return value, se
+
+    us = list(sobol(n_init))
+    results = [evaluate(u) for u in us]
+    gp = None
+    for _ in range(n_iter + 1):
+        x = np.array(us)
+        y = np.array([r[0] for r in results])
+        var = np.array([r[1] ** 2 for r in results])
+        gp = _GP(x, y, var, restarts, gen)
+        if len(us) == n_init + n_iter:
+            break
+        mean_at, _ = gp.predict(x)
+        best = float(mean_at.max())
+        margin = xi * gp.scale
+
+        def neg_ei(u: np.ndarray, gp: _GP = gp, best: float = best, m: float = margin) -> float:
+            mu, sd = gp.predict(u[None, :])
+            return -float(_expected_improvement(mu, sd, best, m)[0])
+
+        cand = sobol(n_candidates)
+        mu, sd = gp.predict(cand)
+        ei = _expected_improvement(mu, sd, best, margin)
+        top = cand[np.argsort(-ei)[:3]]
+        polished = [
+            scipy.optimize.minimize(neg_ei, u0, method="L-BFGS-B", bounds=[(0.0, 1.0)] * d)
+            for u0 in top
+        ]
+        u_next = min(polished, key=lambda r: r.fun).x
+        us.append(np.clip(u_next, 0.0, 1.0))
+        results.append(evaluate(us[-1]))
+    assert gp is not None
+    x = np.array(us)
+    gp_mean, _ = gp.predict(x)
+    i_best = int(np.argmax(gp_mean))
+    params = np.arange(d)
+    return xr.Dataset(
+        {
+            "x": (("evaluation", "parameter"), low + width * x),
+            "value": ("evaluation", np.array([r[0] for r in results])),
+            "standard_error": ("evaluation", np.array([r[1] for r in results])),
+            "gp_mean": ("evaluation", gp_mean),
+            "x_best": ("parameter", low + width * x[i_best]),
+            "value_best": float(gp_mean[i_best]),
+        },
+        coords={"evaluation": np.arange(len(us)), "parameter": params},
+        attrs={"n_init": n_init, "n_iter": n_iter, "xi": float(xi), "kernel": "matern52"},
     )

@@ -375,3 +375,96 @@ def test_non_integer_options_raise_type_errors():
         trajectory_information_gain(_MDP, _DRAWS, [0.5], horizon=2, beta=1.0)
     with pytest.raises(TypeError, match="mdp"):
         action_entropy(_DRAWS, _MDP)
+
+
+# ---------------------------------------------------------------------- start distributions, BO
+def test_start_distribution_gain_is_the_mu_average():
+    from pymc_birl.analysis.active import start_distribution_information_gain
+
+    mdp = envs.chain(4, slip=0.1)
+    draws = np.eye(4)
+    mu = np.array([0.1, 0.2, 0.0, 0.7])
+    got = start_distribution_information_gain(mdp, draws, mu, horizon=3, beta=3.0, rng=5)
+    per_state = trajectory_information_gain(mdp, draws, [0, 1, 3], horizon=3, beta=3.0, rng=5)
+    w = mu[[0, 1, 3]]
+    np.testing.assert_allclose(
+        float(got["information_gain"]), w @ per_state["information_gain"].values
+    )
+    np.testing.assert_allclose(
+        float(got["standard_error"]), np.sqrt(np.sum((w * per_state["standard_error"].values) ** 2))
+    )
+    for bad in ([0.5, 0.5], [0.5, 0.6, 0.0, -0.1], [0.2, 0.2, 0.2, 0.2], [np.nan, 1, 0, 0]):
+        with pytest.raises(ValueError, match="start_dist"):
+            start_distribution_information_gain(mdp, draws, bad, horizon=2, beta=1.0)
+
+
+def _two_bumps(x):
+    x = float(np.asarray(x).ravel()[0])
+    return np.exp(-((x - 0.62) ** 2) / 0.02) + 0.3 * np.exp(-((x - 0.2) ** 2) / 0.005)
+
+
+def test_bayesian_optimization_finds_a_known_maximum_in_few_evaluations():
+    from pymc_birl.analysis.active import bayesian_optimization
+
+    res = bayesian_optimization(_two_bumps, [0.0, 1.0], n_init=4, n_iter=11, rng=1)
+    assert res.sizes["evaluation"] == 15
+    x_best = float(res["x_best"][0])
+    # within 0.01 of the maximiser: a grid needs 50 points for that, BO used 15
+    assert abs(x_best - 0.62) < 0.01
+    assert float(res["value_best"]) == pytest.approx(1.0, abs=0.01)
+    assert (res["x"] >= 0).all() and (res["x"] <= 1).all()
+
+
+def test_bayesian_optimization_two_dimensions_and_noise():
+    from pymc_birl.analysis.active import bayesian_optimization
+
+    noise = np.random.default_rng(0)
+
+    def f(x):
+        value = -((x[0] - 1.0) ** 2) - 0.5 * (x[1] + 2.0) ** 2
+        return value + 0.01 * noise.normal(), 0.01
+
+    res = bayesian_optimization(f, [[-3.0, 3.0], [-4.0, 0.0]], n_init=6, n_iter=14, rng=0)
+    np.testing.assert_allclose(res["x_best"].values, [1.0, -2.0], atol=0.25)
+    assert (res["standard_error"] == 0.01).all()
+
+
+def test_bayesian_optimization_over_start_distributions_matches_brute_force():
+    """Trajectory EIG of a start distribution centred at xi, maximised over xi in [0, S-1]."""
+    from pymc_birl.analysis.active import (
+        bayesian_optimization,
+        start_distribution_information_gain,
+    )
+
+    mdp = envs.chain(6, slip=0.1)
+    rng = np.random.default_rng(3)
+    draws = rng.normal(size=(40, 6)) * np.linspace(0.2, 2.0, 6)
+    states = np.arange(6)
+
+    def eig(xi):
+        mu = np.exp(-0.5 * ((states - float(np.ravel(xi)[0])) / 0.6) ** 2)
+        return start_distribution_information_gain(
+            mdp, draws, mu / mu.sum(), horizon=3, n_outer=64, beta=2.0, rng=11
+        )
+
+    grid = np.linspace(0.0, 5.0, 101)
+    brute = np.array([float(eig(x)["information_gain"]) for x in grid])
+    res = bayesian_optimization(eig, [0.0, 5.0], n_init=4, n_iter=8, rng=2)
+    assert res.sizes["evaluation"] == 12  # against 101 for the grid
+    found = float(eig(res["x_best"].values)["information_gain"])
+    assert found >= brute.max() - 0.02 * (brute.max() - brute.min())
+
+
+def test_bayesian_optimization_bad_input():
+    from pymc_birl.analysis.active import bayesian_optimization
+
+    with pytest.raises(ValueError, match="bounds"):
+        bayesian_optimization(_two_bumps, [1.0, 0.0])
+    with pytest.raises(ValueError, match="bounds"):
+        bayesian_optimization(_two_bumps, [[0.0, 1.0, 2.0]])
+    with pytest.raises(ValueError, match="n_init"):
+        bayesian_optimization(_two_bumps, [0.0, 1.0], n_init=1)
+    with pytest.raises(ValueError, match="objective"):
+        bayesian_optimization(lambda x: np.nan, [0.0, 1.0], n_init=2, n_iter=0)
+    with pytest.raises(TypeError, match="objective"):
+        bayesian_optimization("f", [0.0, 1.0])
