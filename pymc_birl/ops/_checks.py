@@ -26,6 +26,8 @@ from pytensor.tensor.elemwise import Elemwise
 from pytensor.tensor.type import float_dtypes, integer_dtypes
 from pytensor.tensor.variable import TensorVariable
 
+from pymc_birl.mdp.tabular import _sum_tolerance
+
 __all__ = [
     "CheckedOrNaN",
     "check_or_nan",
@@ -34,9 +36,6 @@ __all__ = [
     "row_sum_tolerance",
     "check_transitions",
 ]
-
-# TabularMDP's tolerance (pymc_birl.mdp.tabular._ROW_SUM_TOL): a float64 matrix is held to it
-_ROW_SUM_TOL = 1e-8
 
 
 class CheckedOrNaN(CheckAndRaise):
@@ -189,11 +188,10 @@ def _float_dtypes_behind(x: TensorVariable) -> list[str]:
 
 
 def row_sum_tolerance(x: TensorVariable, n_states: int) -> float:
-    """How far a row of ``x`` may sum from 1: TabularMDP's ``1e-8``, or more for data that
-    were (or were cast from) a lower precision, whose rows are distributions up to rounding.
-
-    ``4 * S * eps`` bounds the rounding of ``S`` entries each normalised in that precision
-    (a Dirichlet draw, a softmax) and of their sum.
+    """How far a row of ``x`` may sum from 1: the rule of :class:`TabularMDP` for a row of
+    ``S`` entries, ``max(1e-8, 256 * eps * S)``, with ``eps`` that of the lowest float
+    precision ``x`` was (or was cast from), so that rows which are distributions up to the
+    rounding of that precision (a float32 Dirichlet draw, a softmax) pass.
 
     Parameters
     ----------
@@ -206,8 +204,8 @@ def row_sum_tolerance(x: TensorVariable, n_states: int) -> float:
     float
     """
     dtypes = _float_dtypes_behind(x)
-    eps = max((float(np.finfo(d).eps) for d in dtypes), default=0.0)
-    return max(_ROW_SUM_TOL, 4.0 * n_states * eps)
+    coarsest = max(dtypes, key=lambda d: np.finfo(d).eps, default=np.dtype(np.float64))
+    return float(_sum_tolerance(np.dtype(coarsest), n_states))
 
 
 def check_transitions(

@@ -441,9 +441,9 @@ def q_star(
         still end episodes (their rows are not used: they must be finite and non-negative,
         not normalised). Each other row
         ``T[s, a]`` must be a distribution over next states: finite, non-negative, summing
-        to 1 within ``1e-8`` (TabularMDP's tolerance), or within ``4 S eps`` of the lowest
-        float precision the tensor has been cast from (float32: about ``5e-7 S``), so that
-        float32 Dirichlet or softmax rows pass.
+        to 1 within TabularMDP's tolerance ``max(1e-8, 256 eps S)``, ``eps`` that of the
+        lowest float precision the tensor has been cast from (float64: ``1e-8``; float32:
+        about ``3e-5 S``), so that float32 Dirichlet or softmax rows pass.
 
     Returns
     -------
