@@ -2,7 +2,7 @@
 out of it, and the GIL.
 
 Why one ``cfunc``
-    The solver (the drivers and kernels, inlined into :func:`_solver`) is one
+    The solver (the drivers and kernels, inlined into ``_solver``) is one
     ``numba.cfunc`` compiled once per installation and cached on disk. The small per-Op
     functions that pytensor links into a model's graph (see
     :mod:`pymc_birl.ops.backends.numba.registration`) call it through a function pointer
@@ -11,25 +11,25 @@ Why one ``cfunc``
 
 The ABI
     ``int64 solver(op_id, mode, flags, S, A, p_r, p_q, p_g, p_t, p_lam, p_gt, p_sc, discount,
-    beta)`` (:data:`SOLVER_SIGNATURE`). ``op_id`` is the Op's content id (the same in every
+    beta)`` (``SOLVER_SIGNATURE``). ``op_id`` is the Op's content id (the same in every
     process, so it may be compiled into cached code), ``mode`` 0 is the forward and 1 the
-    gradient, ``flags`` is :data:`FLAG_HARD` | :data:`FLAG_DYNAMIC`. The ``p_*`` are
+    gradient, ``flags`` is ``FLAG_HARD`` | ``FLAG_DYNAMIC``. The ``p_*`` are
     addresses (``uintp``) of C-contiguous float64 arrays: the reward (forward) or the
     forward's policy (gradient), Q (out of the forward, into the gradient), the cotangent
     of Q, the dynamic transitions ``(S, A, S)``, the policy (forward) or the reward's
     cotangent (gradient), the transitions' cotangent, and ``(g_discount, g_beta)``; an
     address a mode does not use may be 0. It returns a status code of
-    :mod:`pymc_birl.ops.backends.numba.drivers` (0 is success), which :func:`run_forward` and
-    :func:`run_gradient` turn into exceptions. The pointer is fetched once per compiled
-    module, by :func:`solver_address`, and kept in a private LLVM global of that module
-    (:func:`_solver_fn`): an address compiled in as a constant would be wrong in the next
+    :mod:`pymc_birl.ops.backends.numba.drivers` (0 is success), which ``run_forward`` and
+    ``run_gradient`` turn into exceptions. The pointer is fetched once per compiled
+    module, by ``solver_address``, and kept in a private LLVM global of that module
+    (``_solver_fn``): an address compiled in as a constant would be wrong in the next
     process that loads the cached code.
 
 The state, through two callbacks
     Every call fetches its thread's :class:`~pymc_birl.ops.backends.numba.state.SolverState`
     and :class:`~pymc_birl.ops.backends.numba.state.IluFactor` from the registry in
-    :mod:`pymc_birl.ops.backends.numba.state` (:func:`fetch_state`), works on them natively,
-    and hands a factor it built back (:func:`store_factor`) before returning. These are the
+    :mod:`pymc_birl.ops.backends.numba.state` (``fetch_state``), works on them natively,
+    and hands a factor it built back (``store_factor``) before returning. These are the
     only ``numba.objmode`` blocks (controlled callbacks from native code, not pytensor's
     object-mode fallback), and they are kept tiny on purpose: numba stores the object-mode
     part of a function in the cached code by pickling it, with every jitted function it
@@ -44,7 +44,7 @@ The GIL
     creates a Python thread state and its exit destroys it again; with two chains that cost
     more than a small gridworld's whole logp + gradient, and made two threads slower than
     one. The first fetch on each thread therefore makes one unmatched ``PyGILState_Ensure``
-    (:func:`_pin_thread_state`), which keeps the thread state alive (the GIL itself is still
+    (``_pin_thread_state``), which keeps the thread state alive (the GIL itself is still
     released at every ``objmode`` exit); what stays behind is one thread state per native
     thread that ever called the solver. No exception may cross the C boundary: the
     callbacks log it and report failure, and the solver returns a status code.

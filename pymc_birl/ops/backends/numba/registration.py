@@ -4,8 +4,7 @@ Registered with pytensor's numba dispatch (``register_funcify_default_op_cache_k
 model compiled with ``mode="NUMBA"`` (and nutpie, which compiles that way) runs the solver in
 native code: no object-mode fallback and no warning. Each Op gets small jitted functions
 with its content id, flags and sizes compiled in (all from its props); they call the solver
-through :func:`~pymc_birl.ops.backends.numba.native.run_forward` and
-:func:`~pymc_birl.ops.backends.numba.native.run_gradient`.
+through ``run_forward`` and ``run_gradient`` of :mod:`pymc_birl.ops.backends.numba.native`.
 
 pytensor caches the graphs it compiles on disk, keyed by each Op's props and the integer
 that a ``numba_funcify`` returns with its function: that integer is

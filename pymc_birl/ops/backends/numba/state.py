@@ -3,17 +3,17 @@
 A thread's state of one Op is two NamedTuples of arrays that Python owns and native code
 works on in place: :class:`SolverState` (warm start, the MDP's continuation matrix, the
 dense LU, the policy a factor was built for, the scalar bookkeeping in a one-element record
-array of :data:`META_DTYPE`, and the solver's :class:`Tunables`) and :class:`IluFactor` (the
+array of ``META_DTYPE``, and the solver's :class:`Tunables`) and :class:`IluFactor` (the
 sparse factor, whose arrays native code replaces when it refactors or its pools grow). Each
 layout is written once, here: native code and Python read every field by name, and the
-numba types of both tuples (:data:`STATE_TYPE`, :data:`FACTOR_TYPE`) are derived from the
+numba types of both tuples (``STATE_TYPE``, ``FACTOR_TYPE``) are derived from the
 class annotations.
 
 The registry keeps one state per thread and Op (nutpie runs chains as threads: a shared
-state would race), at most :data:`MAX_THREAD_STATES` per Op. Native code fetches its
+state would race), at most ``MAX_THREAD_STATES`` per Op. Native code fetches its
 thread's state, and hands back a new factor, through the callbacks of
-:mod:`pymc_birl.ops.backends.numba.native`, which call :func:`fetch` and
-:func:`store_factor`. This module also implements the backend's side of
+:mod:`pymc_birl.ops.backends.numba.native`, which call ``fetch`` and
+``store_factor``. This module also implements the backend's side of
 :mod:`pymc_birl.ops.warm_start` (save, restore, clear, the last solve's statistics) and
 :func:`solver_stats`.
 """
@@ -181,7 +181,7 @@ class SolverState(NamedTuple):
     factor_probs : ndarray, shape (S*A,)
         The policy probabilities the factor was built for (soft).
     meta : ndarray of META_DTYPE, shape (1,)
-        The scalar bookkeeping (see :data:`META_DTYPE`).
+        The scalar bookkeeping (see ``META_DTYPE``).
     tunables : Tunables
         The solver's tunables.
     """
