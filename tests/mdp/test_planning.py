@@ -266,7 +266,7 @@ def test_complex_rewards_are_rejected():
 
 
 def test_numeric_strings_are_not_numbers():
-    # found by tests/mdp/test_properties.py: "0.5" was converted silently
+    # found by tests/mdp/test_mdp_properties.py: "0.5" was converted silently
     with pytest.raises(TypeError, match="reward"):
         P.policy_iteration(envs.chain(3), np.array(["0.1", "0.2", "0.3"]))
     with pytest.raises(TypeError, match="feature_matrix"):
