@@ -735,11 +735,11 @@ def run_active_learning(
     >>> mdp = envs.chain(3, slip=0.0)
     >>> expert = BoltzmannExpert(mdp, [0.0, 0.0, 1.0], beta=5.0, rng=0)
     >>> result = run_active_learning(
-    ...     mdp, Demonstrations([0, 1], [1, 1]), expert, budget=2, strategy="entropy",
+    ...     mdp, Demonstrations([0, 1], [1, 1]), expert, budget=1, strategy="entropy",
     ...     method="map", model_options={"beta": 5.0}, random_seed=0, progressbar=False)
     >>> ds = result.to_dataset()
     >>> ds.sizes["round"], expert.n_queries, int(ds["n_demonstration_steps"][-1])
-    (3, 2, 4)
+    (2, 1, 3)
     """
     if not isinstance(mdp, TabularMDP):
         raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")

@@ -23,6 +23,7 @@ from matplotlib.colors import Colormap
 from matplotlib.figure import Figure
 from matplotlib.image import AxesImage
 from matplotlib.patches import Circle, FancyArrow, Rectangle
+from matplotlib.ticker import MaxNLocator
 from numpy.typing import ArrayLike
 
 from pymc_birl.analysis._checks import check_mdp
@@ -750,6 +751,7 @@ def plot_learning_curves(
         if band != "none" and n > 1:
             ax.fill_between(x, low, high, color=color, alpha=0.2, linewidth=0)
     ax.set_xlabel("Queries")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     what = {"se": "mean ± s.e.", "quantile": f"median, {lo_q:g}-{hi_q:g} quantiles", "none": "mean"}
     ax.set_ylabel(f"{metric.replace('_', ' ')} ({what[band]} over seeds)")
     if log_y:
