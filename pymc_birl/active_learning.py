@@ -43,7 +43,7 @@ from pymc_birl.analysis.active import (
 )
 from pymc_birl.analysis.metrics import expected_value_difference, value_at_risk_bound
 from pymc_birl.analysis.policy import mean_reward_policy
-from pymc_birl.inference.sampling import FitMethod, fit, pymc_compile_kwargs
+from pymc_birl.inference.sampling import FitMethod, default_sampler, fit, pymc_compile_kwargs
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.mdp.planning import boltzmann_policy, policy_iteration, reward_matrix
@@ -529,6 +529,9 @@ def _fit_round(
     opts = dict(fit_options)
     opts.setdefault("progressbar", False)
     if warm_start and previous is not None:
+        if method == "auto":  # what fit will run, so that the warm start fits the sampler
+            chosen = default_sampler(mdp.n_states)
+            method = "nuts" if chosen == "pymc" else chosen
         chains = int(opts.get("chains", previous.posterior.sizes["chain"]))
         warm = _warm_start(model, previous, method, chains, mass_matrix=warm_start == "mass_matrix")
         for key, value in warm.items():

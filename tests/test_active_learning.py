@@ -114,7 +114,7 @@ def test_loop_asks_budget_times_and_grows_the_data(exact_fit, strategy):
     )
 
 
-def test_refit_starts_from_the_previous_posterior(exact_fit):
+def test_refit_starts_from_the_previous_posterior(exact_fit, monkeypatch):
     _, _, result = _run("entropy", budget=2, method="nuts", warm_start="mass_matrix")
     first, second, third = exact_fit.calls
     assert "initvals" not in first and "step" not in first
@@ -131,6 +131,15 @@ def test_refit_starts_from_the_previous_posterior(exact_fit):
     exact_fit.calls.clear()
     _run("entropy", budget=1, method="nuts")
     assert "initvals" in exact_fit.calls[1] and "step" not in exact_fit.calls[1]
+    # method="auto" warm-starts what fit will run (nutpie takes no initvals through PyMC)
+    exact_fit.calls.clear()
+    monkeypatch.setattr(al, "default_sampler", lambda n_states: "pymc")
+    _run("entropy", budget=1, method="auto")
+    assert "initvals" in exact_fit.calls[1]
+    monkeypatch.setattr(al, "default_sampler", lambda n_states: "nutpie")
+    exact_fit.calls.clear()
+    _run("entropy", budget=1, method="auto")
+    assert "initvals" not in exact_fit.calls[1]
     # without warm_start every fit starts from scratch
     exact_fit.calls.clear()
     _run("entropy", budget=1, warm_start=False)
