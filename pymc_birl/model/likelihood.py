@@ -85,7 +85,12 @@ def _logits(
                 f"actions (observed) must lie in {_range(n_actions, 'actions')}: a value of "
                 "the data or variable given as observed does not",
             )
-    return pt.as_tensor_variable(beta) * q[index]
+    # One row more, dropped after the gather: the gradient of q[index] is an
+    # AdvancedIncSubtensor1 whose run-time broadcast check (pytensor 2.38) compares the
+    # gathered rows with Q's rows, so a single demonstrated step (one row) raised "Runtime
+    # broadcasting not allowed" when the gradient was evaluated.
+    padded = pt.concatenate([index, pt.zeros((1,), dtype=index.dtype)])
+    return pt.as_tensor_variable(beta) * q[padded][:-1]
 
 
 def _q_matrix(q_values: pt.TensorLike) -> TensorVariable:

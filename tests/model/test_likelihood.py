@@ -156,3 +156,27 @@ def test_sampling_from_bad_data_gives_a_readable_error():
             pm.sample(
                 draws=5, tune=5, chains=1, progressbar=False, compute_convergence_checks=False
             )
+
+
+@pytest.mark.parametrize("n_steps", [1, 2])
+def test_gradient_of_a_single_demonstrated_step(n_steps):
+    # pytensor 2.38 raised "Runtime broadcasting not allowed" for the gradient of a one-row
+    # gather; the gradient must match central differences of the log-probability
+    import pytensor
+    import pytensor.tensor as pt
+
+    q = pt.matrix("q", shape=(3, 2))
+    states = pytensor.shared(np.arange(n_steps, dtype="int64"), name="states")
+    actions = np.ones(n_steps, dtype="int64")
+    with pm.Model() as model:
+        BoltzmannPolicy("a", q_values=q, beta=2.0, states=states, observed=actions)
+    logp = model.logp()
+    f = pytensor.function([q], logp)
+    g = pytensor.function([q], pt.grad(logp, q))
+    q0 = np.array([[0.3, -0.2], [1.0, 0.5], [0.0, 0.0]])
+    numeric = np.zeros_like(q0)
+    for idx in np.ndindex(q0.shape):
+        step = np.zeros_like(q0)
+        step[idx] = 1e-6
+        numeric[idx] = (f(q0 + step) - f(q0 - step)) / 2e-6
+    np.testing.assert_allclose(g(q0), numeric, atol=1e-6)
