@@ -41,8 +41,20 @@ def _make_prior(name: str, prior: str, scale: float, dims: tuple[str, ...], **kw
 
 
 def _check_options(mdp, demonstrations, reward_kind, prior, prior_scale, bellman, identification):
+    _check_mdp_type(mdp)
+    _check_demonstrations(mdp, demonstrations)
+    _check_reward_options(mdp, reward_kind, prior, prior_scale)
+    if bellman not in ("hard", "soft"):
+        raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
+    _check_identification(reward_kind, identification)
+
+
+def _check_mdp_type(mdp):
     if not isinstance(mdp, TabularMDP):
         raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+
+
+def _check_demonstrations(mdp, demonstrations):
     if not isinstance(demonstrations, Demonstrations):
         raise TypeError(
             "demonstrations must be a pymc_birl.Demonstrations (see Demonstrations.from_pairs "
@@ -51,6 +63,10 @@ def _check_options(mdp, demonstrations, reward_kind, prior, prior_scale, bellman
     if demonstrations.n_steps == 0:
         raise ValueError("demonstrations is empty")
     demonstrations.validate(mdp)
+
+
+def _check_reward_options(mdp, reward_kind, prior, prior_scale):
+    """The options of the reward variable (shared with the preference model)."""
     if reward_kind not in REWARD_KINDS:
         raise ValueError(f"reward_kind must be one of {REWARD_KINDS}, got {reward_kind!r}")
     if reward_kind == "feature" and mdp.feature_matrix is None:
@@ -59,8 +75,9 @@ def _check_options(mdp, demonstrations, reward_kind, prior, prior_scale, bellman
         raise ValueError(f"prior must be one of {PRIORS} or a callable, got {prior!r}")
     if not (np.isfinite(prior_scale) and prior_scale > 0):
         raise ValueError(f"prior_scale must be a positive number, got {prior_scale}")
-    if bellman not in ("hard", "soft"):
-        raise ValueError(f"bellman must be 'hard' or 'soft', got {bellman!r}")
+
+
+def _check_identification(reward_kind, identification):
     if identification not in IDENTIFICATIONS:
         raise ValueError(f"identification must be one of {IDENTIFICATIONS}, got {identification!r}")
     if identification is not None and reward_kind == "feature":
@@ -70,26 +87,28 @@ def _check_options(mdp, demonstrations, reward_kind, prior, prior_scale, bellman
         )
 
 
-def _make_beta(model: pm.Model, beta: Any) -> Any:
+def _make_beta(model: pm.Model, beta: Any, name: str = "beta") -> Any:
+    """A fixed positive float, or the variable ``name`` (the preference model's ``tie_strength``
+    and ``demonstration_beta`` are made the same way)."""
     if isinstance(beta, int | float | np.number):
         beta = float(beta)
         if not (np.isfinite(beta) and beta > 0):
-            raise ValueError(f"beta must be a positive finite number, got {beta}")
+            raise ValueError(f"{name} must be a positive finite number, got {beta}")
         return beta
     if isinstance(beta, TensorVariable):
         if beta.owner is not None and isinstance(
             beta.owner.op, RandomVariable | SymbolicRandomVariable
         ):
             if beta.ndim != 0:
-                raise ValueError(f"beta must be a scalar distribution, got {beta.ndim} dims")
-            return model.register_rv(beta, "beta")
+                raise ValueError(f"{name} must be a scalar distribution, got {beta.ndim} dims")
+            return model.register_rv(beta, name)
         raise TypeError(
-            "beta must be a float, an unnamed PyMC distribution such as pm.Gamma.dist(2, 1), or "
-            "a callable that creates the variable inside the model"
+            f"{name} must be a float, an unnamed PyMC distribution such as pm.Gamma.dist(2, 1), "
+            "or a callable that creates the variable inside the model"
         )
     if callable(beta):
-        return beta("beta")
-    raise TypeError(f"beta must be a float, a PyMC distribution or a callable, got {beta!r}")
+        return beta(name)
+    raise TypeError(f"{name} must be a float, a PyMC distribution or a callable, got {beta!r}")
 
 
 def _make_reward(
@@ -272,11 +291,7 @@ def build_birl_model(
             reward_var = _make_reward(
                 mdp, reward_kind, prior, float(prior_scale), identification, int(reference_state)
             )
-            if reward_kind == "feature":
-                features = np.asarray(mdp.feature_matrix)  # present: checked above
-                reward_var = pt.tensordot(
-                    pt.as_tensor_variable(features), reward_var, axes=[[-1], [0]]
-                )
+            reward_var = _reward_values(mdp, reward_kind, reward_var)
             q = q_star(
                 mdp, reward_var, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0
             )
@@ -295,6 +310,14 @@ def build_birl_model(
             dims="step",
         )
     return model
+
+
+def _reward_values(mdp: TabularMDP, reward_kind: str, reward_var: Any) -> Any:
+    """The reward per state (or state-action) from the reward variable of ``reward_kind``."""
+    if reward_kind != "feature":
+        return reward_var
+    features = np.asarray(mdp.feature_matrix)  # present: checked by _check_reward_options
+    return pt.tensordot(pt.as_tensor_variable(features), reward_var, axes=[[-1], [0]])
 
 
 def _prior_dist(prior: str, scale: float):
