@@ -34,6 +34,7 @@ from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp._argument_order import mdp_first
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.mdp.planning import as_policy_matrix
+from pymc_birl.mdp.reward_machines import RewardMachine
 
 if TYPE_CHECKING:  # arviz is slow to import, and only the hints need it here
     from arviz import InferenceData
@@ -44,6 +45,7 @@ __all__ = [
     "plot_action_match",
     "plot_cvar_tradeoff",
     "plot_learning_curves",
+    "plot_reward_machine",
 ]
 
 _WALL_COLOR = "#3a3a3a"
@@ -759,4 +761,131 @@ def plot_learning_curves(
     ax.set_title("Active learning curves")
     ax.grid(alpha=0.3)
     ax.legend(frameon=False)
+    return fig, ax
+
+
+def plot_reward_machine(
+    machine: RewardMachine,
+    *,
+    ax: Axes | None = None,
+    rewards: ArrayLike | None = None,
+) -> tuple[Figure, Axes]:
+    """Draw a reward machine as a graph: states on a circle, edges with labels and rewards.
+
+    The initial state has an incoming arrow, terminal states a double circle; each edge
+    ``u -> u'`` is labelled ``"labels / reward"`` (self-loops ``"stay / reward"`` above
+    their state). Matplotlib only.
+
+    Parameters
+    ----------
+    machine : RewardMachine
+        The machine (see :mod:`pymc_birl.mdp.reward_machines`).
+    ax : matplotlib Axes, optional
+        Where to draw (default: a new figure).
+    rewards : array_like of shape (K,), optional
+        Rewards to show per edge, in the order of ``machine.edges`` (for example a posterior
+        mean); default the machine's own.
+
+    Returns
+    -------
+    (Figure, Axes)
+        The figure and the axes drawn on.
+
+    Examples
+    --------
+    >>> from pymc_birl.analysis.plots import plot_reward_machine
+    >>> from pymc_birl.mdp.reward_machines import RewardMachine
+    >>> rm = RewardMachine({(0, "A"): 1, (1, "B"): 2}, {3: "A", 12: "B"},
+    ...                    terminal_states=[2], rewards={(1, 2): 1.0})
+    >>> fig, ax = plot_reward_machine(rm)
+    >>> sorted(t.get_text() for t in ax.texts if "/" in t.get_text())[:2]
+    ['A / 0', 'B / 1']
+    """
+    from matplotlib.patches import FancyArrowPatch
+
+    if not isinstance(machine, RewardMachine):
+        raise TypeError(f"machine must be a RewardMachine, got {type(machine).__name__}")
+    edges = machine.edges
+    if rewards is None:
+        values = np.asarray(machine.rewards)
+    else:
+        values = np.asarray(rewards, dtype=float)
+        if values.shape != (len(edges),):
+            raise ValueError(
+                f"rewards must have one entry per machine edge ({len(edges)}), got shape "
+                f"{values.shape}"
+            )
+    n = machine.n_states
+    fig, ax = _new_axes(ax, 1, (1.6 + 1.4 * n, 3.2 + 0.4 * n))
+    ax = cast(Axes, ax)
+    if n == 1:
+        pos = np.zeros((1, 2))
+    else:
+        angle = np.pi - 2 * np.pi * np.arange(n) / n
+        pos = np.column_stack([np.cos(angle), np.sin(angle)])
+    radius = 0.18 if n > 1 else 0.3
+    names = machine.state_names
+    for u in range(n):
+        x, y = pos[u]
+        ax.add_patch(Circle((x, y), radius, facecolor="white", edgecolor="black", zorder=2))
+        if machine.terminal_mask[u]:
+            ax.add_patch(
+                Circle((x, y), radius * 0.82, facecolor="none", edgecolor="black", zorder=3)
+            )
+        ax.text(x, y, names[u], ha="center", va="center", zorder=4)
+    x0, y0 = pos[machine.initial_state]
+    ax.add_patch(
+        FancyArrowPatch(
+            (x0 - radius - 0.35, y0), (x0 - radius, y0), arrowstyle="-|>", mutation_scale=14
+        )
+    )
+    labels: dict[tuple[int, int], list[str]] = {e: [] for e in edges}
+    for (u, label), v in machine.transitions.items():
+        if u != v:
+            labels[(u, v)].append(str(label))
+    for k, (u, v) in enumerate(edges):
+        text = f"{'|'.join(labels[(u, v)]) if u != v else 'stay'} / {values[k]:.3g}"
+        if u == v:
+            x, y = pos[u]
+            ax.add_patch(
+                FancyArrowPatch(
+                    (x - 0.07, y + radius),
+                    (x + 0.07, y + radius),
+                    connectionstyle="arc3,rad=-2.2",
+                    arrowstyle="-|>",
+                    mutation_scale=10,
+                )
+            )
+            ax.text(x, y + radius + 0.2, text, ha="center", va="bottom", fontsize=9)
+            continue
+        # curved so that u -> v and v -> u stay apart
+        ax.add_patch(
+            FancyArrowPatch(
+                tuple(pos[u]),
+                tuple(pos[v]),
+                connectionstyle="arc3,rad=0.2",
+                arrowstyle="-|>",
+                mutation_scale=14,
+                shrinkA=radius * 72 * 1.5,
+                shrinkB=radius * 72 * 1.5,
+            )
+        )
+        mid = (pos[u] + pos[v]) / 2
+        d = pos[v] - pos[u]
+        normal = np.array([d[1], -d[0]])
+        mid = mid + 0.12 * normal / max(float(np.linalg.norm(normal)), 1e-12)
+        ax.text(
+            mid[0],
+            mid[1],
+            text,
+            ha="center",
+            va="center",
+            fontsize=9,
+            bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1},
+        )
+    ax.set_xlim(-1.6, 1.4)
+    ax.set_ylim(-1.4, 1.6)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title("Reward machine")
     return fig, ax

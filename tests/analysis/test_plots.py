@@ -20,8 +20,10 @@ from pymc_birl.analysis.plots import (  # noqa: E402
     plot_cvar_tradeoff,
     plot_learning_curves,
     plot_policy,
+    plot_reward_machine,
     plot_reward_map,
 )
+from pymc_birl.mdp.reward_machines import RewardMachine  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -312,3 +314,24 @@ def test_learning_curves_bad_input():
         plot_learning_curves({"a": [np.ones(3)]})
     with pytest.raises(TypeError, match="policy_loss"):
         plot_learning_curves({"a": xr.Dataset({"x": ("round", [1.0])})})
+
+
+def test_reward_machine_graph():
+    rm = RewardMachine(
+        {(0, "A"): 1, (1, "B"): 2, (1, "C"): 0},
+        {3: "A", 12: "B", 5: "C"},
+        terminal_states=[2],
+        rewards={(0, 0): -0.1, (1, 2): 1.0},
+    )
+    fig, ax = plot_reward_machine(rm)
+    texts = sorted(t.get_text() for t in ax.texts)
+    assert texts == ["A / 0", "B / 1", "C / 0", "stay / -0.1", "stay / 0", "u0", "u1", "u2"]
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    assert len(circles) == 4  # three states, the terminal one doubled
+    _, given = plt.subplots()
+    fig, ax = plot_reward_machine(rm, ax=given, rewards=[0.0, 2.0, 0.0, -1.0, 3.0])
+    assert ax is given and "A / 2" in [t.get_text() for t in ax.texts]
+    with pytest.raises(ValueError, match="rewards"):
+        plot_reward_machine(rm, rewards=[1.0])
+    with pytest.raises(TypeError, match="machine"):
+        plot_reward_machine("u0 -> u1")
