@@ -86,6 +86,21 @@ def test_logp_equals_a_numpy_reference(reach_a_then_b, parameters, theta):
     assert logp == pytest.approx(_reference_logp(mdp, rm, demos, theta, parameters), rel=1e-8)
 
 
+@pytest.mark.parametrize("parameters", ["transition", "state"])
+def test_gradient_equals_central_differences(reach_a_then_b, parameters):
+    mdp, rm, demos = reach_a_then_b
+    model = build_reward_machine_model(mdp, rm, demos, beta=BETA, parameters=parameters)
+    logp, dlogp = model.compile_logp(), model.compile_dlogp()
+    theta = np.array([-0.3, 0.8, 0.1, 1.7] if parameters == "transition" else [0.4, -0.2, 1.1])
+    h, numeric = 1e-6, []
+    for k in range(theta.size):
+        step = np.zeros_like(theta)
+        step[k] = h
+        up, down = logp({"machine_reward": theta + step}), logp({"machine_reward": theta - step})
+        numeric.append((up - down) / (2 * h))
+    assert np.allclose(dlogp({"machine_reward": theta}), numeric, rtol=1e-5, atol=1e-6)
+
+
 def test_map_recovers_the_order_of_the_machine_rewards(reach_a_then_b):
     mdp, rm, demos = reach_a_then_b
     with build_reward_machine_model(mdp, rm, demos, beta=BETA):
@@ -139,3 +154,14 @@ def test_nuts_recovers_the_order_of_the_machine_rewards(reach_a_then_b):
     progress = mean.sel(machine_transition=["u0->u1", "u1->u2"]).values
     assert progress.min() > stay.max()
     assert float(idata.sample_stats["diverging"].sum()) < 10
+
+
+@pytest.mark.slow
+def test_numba_backend_agrees_with_c(reach_a_then_b):
+    mdp, rm, demos = reach_a_then_b
+    model = build_reward_machine_model(mdp, rm, demos, beta=BETA)
+    point = {"machine_reward": np.array([-0.3, 0.8, 0.1, 1.7])}
+    assert model.compile_logp(mode="NUMBA")(point) == pytest.approx(
+        model.compile_logp()(point), rel=1e-10
+    )
+    assert np.allclose(model.compile_dlogp(mode="NUMBA")(point), model.compile_dlogp()(point))
