@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 from pymc_birl.mdp.demonstrations import Demonstrations, _int_array
 from pymc_birl.mdp.tabular import TabularMDP, _check_choice, _check_mdp, _check_real
 
-__all__ = ["Preferences", "FIRST", "SECOND", "TIE", "REWARD_KINDS"]
+__all__ = ["Preferences", "FIRST", "SECOND", "TIE"]
 
 #: Label of a comparison ``(i, j)`` in which trajectory ``i`` is preferred.
 FIRST = 0
@@ -27,7 +27,7 @@ SECOND = 1
 #: Label of a comparison ``(i, j)`` judged a tie.
 TIE = 2
 
-REWARD_KINDS = ("state", "state_action", "feature")
+_REWARD_KINDS = ("state", "state_action", "feature")
 _LABEL_NAMES = {"first": FIRST, "second": SECOND, "tie": TIE}
 
 
@@ -389,7 +389,7 @@ class Preferences:
         [[1.0, 0.5, 0.25], [0.0, 0.0, 1.0]]
         """
         self.validate(mdp)
-        _check_choice(reward_kind, "reward_kind", REWARD_KINDS)
+        _check_choice(reward_kind, "reward_kind", _REWARD_KINDS)
         gamma = mdp.discount if discount is None else _check_real(discount, "discount")
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"discount must lie in [0, 1], got {gamma}")

@@ -293,7 +293,7 @@ def PlackettLuce(  # noqa: N802  (named like the PyMC distributions it stands be
 ) -> TensorVariable:
     """Observed rankings of trajectories: Plackett-Luce over ``exp(beta G)``.
 
-    A :class:`pymc.CustomDist` with the log-probability :func:`plackett_luce_logp` (one
+    A ``pymc.CustomDist`` with the log-probability :func:`plackett_luce_logp` (one
     value per ranking, so ``log_likelihood`` is per ranking) and a Gumbel-max sampler that
     reorders the trajectories of each observed ranking (posterior predictive rankings of
     the same sets).
@@ -310,7 +310,7 @@ def PlackettLuce(  # noqa: N802  (named like the PyMC distributions it stands be
         Which trajectories each ranking orders (any order, ``-1`` padding); default the
         observed rankings.
     **kwargs
-        Passed to :class:`pymc.CustomDist` (``observed``, ``dims``, ...).
+        Passed to ``pymc.CustomDist`` (``observed``, ``dims``, ...).
 
     Returns
     -------
