@@ -31,7 +31,9 @@ from pymc_birl.inference.sampling import (
 )
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp.demonstrations import Demonstrations
+from pymc_birl.mdp.preferences import Preferences
 from pymc_birl.model.build import build_birl_model
+from pymc_birl.model.preferences import build_preference_model
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -45,6 +47,13 @@ _MODEL_OPTIONS = tuple(
     for name, p in inspect.signature(build_birl_model).parameters.items()
     if p.kind is inspect.Parameter.KEYWORD_ONLY
 )
+# with preferences the model is build_preference_model's; its demonstrations are an argument
+# of the estimator, not an option
+_PREFERENCE_OPTIONS = tuple(
+    name
+    for name, p in inspect.signature(build_preference_model).parameters.items()
+    if p.kind is inspect.Parameter.KEYWORD_ONLY and name != "demonstrations"
+)
 _CONFIG_GROUP = "birl_config"
 # The first bytes of every HDF5 file, and so of every netcdf-4 file that BIRL.save writes.
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -53,19 +62,37 @@ _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 class BIRL:
     """Fit, summarise, act on and save a BIRL posterior in a few lines.
 
+    The evidence is demonstrations, preferences (comparisons and rankings of trajectories,
+    Bayesian REX), or both sharing one reward.
+
     Parameters
     ----------
     mdp : TabularMDP
-    demonstrations : Demonstrations
+    demonstrations : Demonstrations, optional
+        The expert's demonstrations (Boltzmann likelihood through Q*).
+    preferences : Preferences, optional
+        Comparisons and/or rankings of trajectories; the model is then
+        :func:`pymc_birl.model.preferences.build_preference_model`, with the
+        demonstrations when they are given too.
     **model_options
         Options of :func:`pymc_birl.build_birl_model` (``reward_kind``, ``prior``,
         ``prior_scale``, ``beta``, ``bellman``, ``identification``, ``reference_state``,
-        ``deterministics``, ``parametrization``). Unknown names raise with the valid list.
+        ``deterministics``, ``parametrization``), or with ``preferences`` those of
+        :func:`~pymc_birl.model.preferences.build_preference_model` (``ties``,
+        ``tie_strength``, ``discount``, ``demonstration_beta``, ...). Unknown names raise
+        with the valid list.
+
+    Raises
+    ------
+    TypeError
+        If neither ``demonstrations`` nor ``preferences`` is given, or a model option is
+        unknown.
 
     Attributes
     ----------
     model : pymc.Model
-        The model :func:`pymc_birl.build_birl_model` built from the options.
+        The model :func:`pymc_birl.build_birl_model` (or, with preferences,
+        :func:`~pymc_birl.model.preferences.build_preference_model`) built from the options.
     idata : arviz.InferenceData or None
         The last fit (None before :meth:`fit` or :meth:`load`).
     fit_method : str or None
@@ -85,16 +112,34 @@ class BIRL:
     8
     """
 
-    def __init__(self, mdp: TabularMDP, demonstrations: Demonstrations, **model_options: Any):
-        unknown = sorted(set(model_options) - set(_MODEL_OPTIONS))
+    def __init__(
+        self,
+        mdp: TabularMDP,
+        demonstrations: Demonstrations | None = None,
+        *,
+        preferences: Preferences | None = None,
+        **model_options: Any,
+    ):
+        if demonstrations is None and preferences is None:
+            raise TypeError("BIRL needs evidence: pass demonstrations, preferences=..., or both")
+        valid = _MODEL_OPTIONS if preferences is None else _PREFERENCE_OPTIONS
+        unknown = sorted(set(model_options) - set(valid))
         if unknown:
+            which = "" if preferences is None else " with preferences"
             raise TypeError(
-                f"unknown model option(s) {unknown}; valid options are {list(_MODEL_OPTIONS)}"
+                f"unknown model option(s) {unknown}; valid options{which} are {list(valid)}"
             )
         self.mdp = mdp
         self.demonstrations = demonstrations
+        self.preferences = preferences
         self.model_options = dict(model_options)
-        self.model = build_birl_model(mdp, demonstrations, **model_options)
+        if preferences is None:
+            assert demonstrations is not None  # checked above
+            self.model = build_birl_model(mdp, demonstrations, **model_options)
+        else:
+            self.model = build_preference_model(
+                mdp, preferences, demonstrations=demonstrations, **model_options
+            )
         self.idata: az.InferenceData | None = None
         self.fit_method: str | None = None
 
@@ -177,15 +222,22 @@ class BIRL:
             stop.partial_idata = idata  # type: ignore[attr-defined]
             raise stop
         if "observed_data" not in idata.groups():
-            idata.add_groups(
-                observed_data=xr.Dataset(
-                    {"actions": ("step", np.asarray(self.demonstrations.actions))},
-                    coords={"step": np.arange(self.demonstrations.n_steps)},
-                )
-            )
+            idata.add_groups(observed_data=self._observed_dataset())
         self.idata = idata
         self.fit_method = idata.posterior.attrs[FIT_METHOD_ATTR]
         return idata
+
+    def _observed_dataset(self) -> xr.Dataset:
+        """The observed variables of ``model`` with their dims (ADVI and MAP give none)."""
+        data: dict[str, Any] = {}
+        coords: dict[str, Any] = {}
+        for rv in self.model.observed_RVs:
+            dims = self.model.named_vars_to_dims.get(rv.name, ())
+            value = np.asarray(self.model.rvs_to_values[rv].data)
+            data[rv.name] = (dims, value)
+            for d in dims:
+                coords[d] = np.asarray(self.model.coords[d])
+        return xr.Dataset(data, coords=coords)
 
     def _require_fit(self) -> az.InferenceData:
         if self.idata is None:
@@ -196,7 +248,7 @@ class BIRL:
     def sample_posterior_predictive(
         self, *, random_seed: RandomSeed = None, **kwargs: Any
     ) -> az.InferenceData:
-        """Simulated expert actions at the demonstrated states, added to ``self.idata``.
+        """Simulated evidence (actions, comparisons, rankings), added to ``self.idata``.
 
         Parameters
         ----------
@@ -210,7 +262,8 @@ class BIRL:
         -------
         arviz.InferenceData
             ``self.idata``, extended in place with a ``posterior_predictive`` group of the
-            simulated ``actions`` (one per demonstrated step, per draw).
+            simulated observed variables, per draw: ``actions`` (one per demonstrated
+            step), ``comparisons`` and ``rankings`` (with preferences).
 
         Raises
         ------
@@ -223,7 +276,7 @@ class BIRL:
             # to the model a second time and later sampling of this model fails.
             pm.sample_posterior_predictive(
                 idata,
-                var_names=["actions"],
+                var_names=[rv.name for rv in self.model.observed_RVs],
                 extend_inferencedata=True,
                 random_seed=random_seed,
                 progressbar=kwargs.pop("progressbar", False),
@@ -296,7 +349,7 @@ class BIRL:
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:
-        """Write the InferenceData with the MDP, demonstrations and options to netcdf.
+        """Write the InferenceData with the MDP, the evidence and the options to netcdf.
 
         The file is written beside ``path`` under a temporary name and then renamed over
         it, so a save that fails or is interrupted leaves an existing file as it was.
@@ -381,7 +434,8 @@ class BIRL:
             If ``path`` cannot be opened (the message names it).
         ValueError
             If ``path`` is not a netcdf file, is truncated or corrupt, was not written by
-            :meth:`save`, or its stored MDP, demonstrations or options are damaged; the
+            :meth:`save`, or its stored MDP, demonstrations, preferences or options are
+            damaged; the
             message names ``path`` and what is wrong.
         """
         path = Path(path)
@@ -391,11 +445,18 @@ class BIRL:
         cfg = idata[_CONFIG_GROUP]
         try:
             mdp = _mdp_from_dataset(cfg)
-            demos = Demonstrations(
-                cfg["demo_states"].values,
-                cfg["demo_actions"].values,
-                cfg["demo_trajectory"].values,
+            demos = (
+                Demonstrations(
+                    cfg["demo_states"].values,
+                    cfg["demo_actions"].values,
+                    cfg["demo_trajectory"].values,
+                )
+                if "demo_states" in cfg
+                else None
             )
+            prefs = _preferences_from_dataset(cfg) if "pref_states" in cfg else None
+            if demos is None and prefs is None:
+                raise KeyError("demo_states")
             options = json.loads(cfg.attrs["model_options"])
         except KeyError as err:
             missing = err.args[0] if err.args else err
@@ -409,7 +470,7 @@ class BIRL:
         if "deterministics" in options:
             options["deterministics"] = tuple(options["deterministics"])
         try:
-            birl = cls(mdp, demos, **options)
+            birl = cls(mdp, demos, preferences=prefs, **options)
         except (TypeError, ValueError) as err:
             raise ValueError(f"cannot rebuild the model saved in {path}: {err}") from err
         del idata[_CONFIG_GROUP]
@@ -519,9 +580,6 @@ def _read_netcdf(path: Path) -> az.InferenceData:
 def _config_dataset(birl: BIRL, options_json: str) -> xr.Dataset:
     d = birl.mdp.to_dict()
     data: dict[str, Any] = {
-        "demo_states": ("demo_step", birl.demonstrations.states),
-        "demo_actions": ("demo_step", birl.demonstrations.actions),
-        "demo_trajectory": ("demo_step", birl.demonstrations.trajectory),
         "initial_state_dist": ("mdp_state", d["initial_state_dist"]),
         "terminal_states": ("mdp_terminal", np.asarray(d["terminal_states"], dtype=np.int64)),
     }
@@ -541,6 +599,12 @@ def _config_dataset(birl: BIRL, options_json: str) -> xr.Dataset:
             else ("mdp_state", "mdp_action", "mdp_feature")
         )
         data["feature_matrix"] = (dims, f)
+    if birl.demonstrations is not None:
+        data["demo_states"] = ("demo_step", birl.demonstrations.states)
+        data["demo_actions"] = ("demo_step", birl.demonstrations.actions)
+        data["demo_trajectory"] = ("demo_step", birl.demonstrations.trajectory)
+    if birl.preferences is not None:
+        data.update(_preferences_data(birl.preferences))
     attrs = {
         "model_options": options_json,
         "n_states": d["n_states"],
@@ -551,6 +615,53 @@ def _config_dataset(birl: BIRL, options_json: str) -> xr.Dataset:
         "action_labels": json.dumps(d["action_labels"], default=_jsonable),
     }
     return xr.Dataset(data, attrs=attrs)
+
+
+def _preferences_data(prefs: Preferences) -> dict[str, Any]:
+    """The trajectories (flat steps), comparisons by id, labels and padded rankings."""
+    # the flat steps in the order Preferences keeps them; the position of each step's
+    # trajectory is rebuilt from the per-trajectory step lists below
+    steps = [prefs._states[prefs._position == k] for k in range(prefs.n_trajectories)]
+    data: dict[str, Any] = {
+        "pref_states": ("pref_step", np.concatenate(steps)),
+        "pref_trajectory": (
+            "pref_step",
+            np.repeat(prefs.trajectory_ids, [s.size for s in steps]),
+        ),
+        "pref_ids": ("pref_trajectory_index", prefs.trajectory_ids),
+        "pref_comparisons": (("pref_comparison", "pref_pair"), prefs.comparisons.reshape(-1, 2)),
+        "pref_labels": ("pref_comparison", prefs.labels),
+        "pref_rankings": (("pref_ranking", "pref_rank"), prefs.ranking_matrix()),
+    }
+    if prefs.has_actions:
+        assert prefs._actions is not None
+        data["pref_actions"] = (
+            "pref_step",
+            np.concatenate(
+                [prefs._actions[prefs._position == k] for k in range(prefs.n_trajectories)]
+            ),
+        )
+    return data
+
+
+def _preferences_from_dataset(cfg: xr.Dataset) -> Preferences:
+    states = cfg["pref_states"].values.astype(np.int64)
+    trajectory = cfg["pref_trajectory"].values.astype(np.int64)
+    ids = cfg["pref_ids"].values.astype(np.int64)
+    trajectories: Demonstrations | list[np.ndarray]
+    if "pref_actions" in cfg:
+        # a Demonstrations keeps the trajectory ids (a sequence would renumber them 0..T-1)
+        trajectories = Demonstrations(states, cfg["pref_actions"].values, trajectory)
+    else:
+        trajectories = [states[trajectory == i] for i in ids]
+    rankings = cfg["pref_rankings"].values.astype(np.int64)
+    comparisons = cfg["pref_comparisons"].values.astype(np.int64).reshape(-1, 2)
+    return Preferences(
+        trajectories,
+        comparisons=comparisons if comparisons.size else None,
+        labels=cfg["pref_labels"].values.astype(np.int64) if comparisons.size else None,
+        rankings=[ids[row[row >= 0]] for row in rankings],
+    )
 
 
 def _jsonable(value: Any) -> Any:

@@ -419,3 +419,97 @@ def test_an_interrupted_fit_keeps_the_previous_fit(fitted, monkeypatch):
     import signal
 
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+# ---------------------------------------------------------------------- preferences (#28)
+@pytest.fixture(scope="module")
+def preferences(problem):
+    from pymc_birl.mdp.preferences import Preferences
+
+    _, demos = problem
+    return Preferences(
+        demos, comparisons=[(0, 1), (2, 3), (4, 5)], labels=[0, 1, 2], rankings=[[0, 2, 1]]
+    )
+
+
+def test_neither_demonstrations_nor_preferences_is_an_error(problem):
+    mdp, _ = problem
+    with pytest.raises(TypeError, match="demonstrations, preferences"):
+        BIRL(mdp)
+
+
+def test_preference_options_are_build_preference_models(problem, preferences):
+    mdp, demos = problem
+    with pytest.raises(TypeError, match="with preferences.*ties"):
+        BIRL(mdp, preferences=preferences, deterministics=("policy",))
+    with pytest.raises(TypeError, match="unknown model option.*'ties'"):
+        BIRL(mdp, demos, ties="drop")
+
+
+@pytest.mark.parametrize("with_demos", [False, True])
+def test_preferences_fit_save_load_round_trip(problem, preferences, tmp_path, with_demos):
+    mdp, demos = problem
+    birl = BIRL(
+        mdp, demos if with_demos else None, preferences=preferences, beta=2.0, ties="davidson"
+    )
+    observed = {rv.name for rv in birl.model.observed_RVs}
+    assert observed == {"comparisons", "rankings"} | ({"actions"} if with_demos else set())
+    idata = birl.fit(method="map", progressbar=False)
+    assert set(idata.observed_data.data_vars) == observed
+    assert idata.observed_data["comparisons"].values.tolist() == [0, 1, 2]
+    back = BIRL.load(birl.save(tmp_path / "prefs.nc"))
+    assert (back.demonstrations is not None) == with_demos
+    p = back.preferences
+    assert p.comparisons.tolist() == preferences.comparisons.tolist()
+    assert p.labels.tolist() == preferences.labels.tolist()
+    assert [r.tolist() for r in p.rankings] == [r.tolist() for r in preferences.rankings]
+    assert p.trajectory_ids.tolist() == preferences.trajectory_ids.tolist()
+    np.testing.assert_allclose(
+        p.counts(mdp, reward_kind="state_action"),
+        preferences.counts(mdp, reward_kind="state_action"),
+    )
+    assert back.model_options == {"beta": 2.0, "ties": "davidson"}
+    np.testing.assert_allclose(
+        back.idata.posterior["reward"].values, idata.posterior["reward"].values
+    )
+    assert {rv.name for rv in back.model.observed_RVs} == observed
+
+
+def test_state_sequence_preferences_round_trip(problem, tmp_path):
+    from pymc_birl.mdp.preferences import Preferences
+
+    mdp, _ = problem
+    prefs = Preferences([[0, 1, 2], [7, 6], [3]], comparisons=[(0, 1), (2, 1)])
+    birl = BIRL(mdp, preferences=prefs)
+    birl.fit(method="map", progressbar=False)
+    back = BIRL.load(birl.save(tmp_path / "states.nc"))
+    assert not back.preferences.has_actions
+    assert back.preferences.n_rankings == 0
+    np.testing.assert_allclose(back.preferences.counts(mdp), prefs.counts(mdp))
+
+
+def test_preferences_posterior_predictive(problem, preferences):
+    mdp, _ = problem
+    birl = BIRL(mdp, preferences=preferences, beta=2.0)
+    birl.fit(
+        method="nuts", random_seed=0, progressbar=False, compile_kwargs={"mode": "FAST_RUN"}, **FAST
+    )
+    pp = birl.sample_posterior_predictive(random_seed=0).posterior_predictive
+    assert pp["comparisons"].shape[-1] == 3
+    assert pp["rankings"].shape[-2:] == (1, 3)
+
+
+def test_load_without_any_evidence_is_damaged(fitted, tmp_path, monkeypatch):
+    import pymc_birl.estimator as est
+
+    real = est._config_dataset
+
+    def no_evidence(birl, options_json):
+        return real(birl, options_json).drop_vars(
+            ["demo_states", "demo_actions", "demo_trajectory"]
+        )
+
+    monkeypatch.setattr(est, "_config_dataset", no_evidence)
+    fitted.save(tmp_path / "bare.nc")
+    with pytest.raises(ValueError, match="lacks 'demo_states'"):
+        BIRL.load(tmp_path / "bare.nc")
