@@ -19,6 +19,9 @@ score is a more useful query (``score.idxmax("state")`` is the state to ask abou
 - :func:`start_distribution_information_gain`: the same for a demonstration whose start
   state is drawn from a distribution (a query over a continuous family of start
   distributions).
+- :func:`comparison_information_gain`: the mutual information between the outcome of a
+  candidate pairwise comparison of trajectories (Bradley-Terry, Davidson's ties) and the
+  reward: which comparison to ask a person for next (preference learning, RLHF).
 - :func:`bayesian_optimization`: maximise any such score over a continuous query parameter
   (a start-distribution parameter, an environment parameter ``xi``) with a Gaussian-process
   surrogate and expected improvement, for when scoring every candidate is too expensive.
@@ -73,6 +76,7 @@ from pymc_birl.mdp.planning import (
     policy_iteration,
     soft_policy_iteration,
 )
+from pymc_birl.mdp.preferences import Preferences
 
 __all__ = [
     "action_entropy",
@@ -81,6 +85,7 @@ __all__ = [
     "trajectory_information_gain",
     "start_distribution_information_gain",
     "bayesian_optimization",
+    "comparison_information_gain",
 ]
 
 Bellman = Literal["hard", "soft"]
@@ -1147,4 +1152,183 @@ def bayesian_optimization(
         },
         coords={"evaluation": np.arange(len(us)), "parameter": params},
         attrs={"n_init": n_init, "n_iter": n_iter, "xi": float(xi), "kernel": "matern52"},
+    )
+
+
+# ---------------------------------------------------------------------- comparisons
+def _candidate_rows(candidates: ArrayLike, ids: np.ndarray | None, n: int) -> np.ndarray:
+    arr = np.asarray(candidates)
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] == 0:
+        raise ValueError(f"candidates must have shape (C, 2) with C >= 1, got {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise TypeError(f"candidates must hold integer trajectories, got dtype {arr.dtype}")
+    if ids is not None:
+        index_of = {int(v): k for k, v in enumerate(ids)}
+        for k, pair in enumerate(arr.tolist()):
+            for v in pair:
+                if v not in index_of:
+                    raise ValueError(
+                        f"candidates[{k}] = {tuple(pair)} names trajectory {v}, which is not "
+                        "among the preferences' trajectory ids"
+                    )
+        arr = np.vectorize(index_of.__getitem__, otypes=[np.int64])(arr)
+    bad = np.flatnonzero(((arr < 0) | (arr >= n)).any(axis=1))
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(f"candidates[{k}] = {tuple(arr[k].tolist())} is outside [0, {n})")
+    same = np.flatnonzero(arr[:, 0] == arr[:, 1])
+    if same.size:
+        raise ValueError(f"candidates[{int(same[0])}] compares a trajectory with itself")
+    return arr.astype(np.int64)
+
+
+def comparison_information_gain(
+    mdp: TabularMDP,
+    posterior: Posterior,
+    preferences_or_counts: Preferences | ArrayLike,
+    candidates: ArrayLike,
+    *,
+    beta: float | ArrayLike | None = None,
+    tie_strength: float | None = None,
+    discount: float | None = None,
+    weights: ArrayLike | None = None,
+    var_name: str = "reward",
+    beta_var_name: str = "beta",
+    max_draws: int | None = None,
+) -> xr.DataArray:
+    """Expected information gain about the reward from each candidate pairwise comparison.
+
+    Under the Bradley-Terry likelihood of
+    :func:`pymc_birl.model.preferences.build_preference_model` the outcome of comparing
+    trajectories ``i`` and ``j`` given draw ``R_k`` has the probabilities
+    ``p_k = softmax(beta_k [G_i, G_j])`` (with ``tie_strength`` ``nu``, Davidson's third
+    outcome with logit ``log nu + beta_k (G_i + G_j) / 2``), ``G = counts . R_k`` the
+    discounted returns. The mutual information between the outcome and the reward, under
+    the weighted draws, is
+
+    ``I(i, j) = H(sum_k w_k p_k) - sum_k w_k H(p_k)``
+
+    in nats: ``0`` when every draw predicts the same outcome probabilities, at most
+    ``log 2`` (``log 3`` with ties). The comparison to ask for next is the argmax.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+        The MDP (it turns state rewards and feature weights into state-action rewards).
+    posterior : InferenceData, Dataset, DataArray or array_like
+        The reward draws; see :func:`pymc_birl.analysis.posterior.reward_draws`.
+    preferences_or_counts : Preferences or array_like (T, S) or (T, S, A)
+        The trajectories that may be compared: a
+        :class:`~pymc_birl.mdp.preferences.Preferences` (its comparisons are not used), or
+        their discounted visitation counts per state or per state-action, so that
+        ``G_t = sum counts[t] * R``.
+    candidates : array_like of int, shape (C, 2)
+        The comparisons ``(i, j)`` to score: trajectory ids of the ``Preferences``
+        (as its ``comparisons`` take them), or rows of the counts.
+    beta : float or array_like (n_draws,), optional
+        The rationality of the person comparing (inverse temperature): the model's fixed
+        value or one per draw; by default read per draw from ``beta_var_name``.
+    tie_strength : float, optional
+        Davidson's ``nu > 0`` when the person may answer "tie"; None: two outcomes.
+    discount : float, optional
+        The discount of the returns when ``preferences_or_counts`` is a ``Preferences``
+        (default ``mdp.discount``).
+    weights : array_like (n_draws,), optional
+        Non-negative weights of the draws (normalised here); equal weights by default.
+    var_name : str
+        The posterior variable holding the reward (or feature weights).
+    beta_var_name : str
+        The posterior variable holding ``beta``, when ``beta`` is not given.
+    max_draws : int, optional
+        Keep at most this many draws, evenly spaced (their weights renormalised).
+
+    Returns
+    -------
+    xarray.DataArray
+        Dim ``candidate`` (coords ``0..C-1``, with ``first`` and ``second`` the compared
+        trajectories as given), named ``comparison_information_gain``;
+        ``attrs["n_draws"]``.
+
+    Raises
+    ------
+    ValueError
+        For candidates that are not (C, 2), name an unknown trajectory or the same one twice;
+        counts of the wrong shape; state counts with a reward that depends on the action; bad
+        ``weights``, ``beta`` or ``tie_strength``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pymc_birl import envs
+    >>> from pymc_birl.analysis.active import comparison_information_gain
+    >>> mdp = envs.chain(3)
+    >>> counts = np.eye(3)  # trajectory t visits state t once
+    >>> draws = np.array([[0.0, 1.0, 2.0], [0.0, 2.0, 1.0]])  # is state 1 or 2 better?
+    >>> comparison_information_gain(mdp, draws, counts, [(0, 1), (1, 2)],
+    ...                             beta=5.0).values.round(3).tolist()
+    [0.002, 0.653]
+    """
+    mdp = check_mdp(mdp)
+    draws = _read_draws(
+        mdp,
+        posterior,
+        weights=weights,
+        var_name=var_name,
+        max_draws=max_draws,
+        beta=beta,
+        beta_var_name=beta_var_name,
+        need_beta=True,
+    )
+    rewards = draws.rewards  # (n, S, A)
+    if isinstance(preferences_or_counts, Preferences):
+        prefs = preferences_or_counts
+        counts = prefs.counts(
+            mdp, reward_kind="state_action" if prefs.has_actions else "state", discount=discount
+        )
+        ids: np.ndarray | None = prefs.trajectory_ids
+    else:
+        counts = np.asarray(preferences_or_counts, dtype=float)
+        ids = None
+    if counts.ndim == 2 and counts.shape[1] == mdp.n_states:
+        if not np.allclose(rewards, rewards[:, :, :1]):
+            raise ValueError(
+                "preferences_or_counts: state counts cannot give the returns of a reward that "
+                "depends on the action; give state-action counts (T, S, A) or trajectories "
+                "with actions"
+            )
+        returns = np.einsum("ts,ns->nt", counts, rewards[:, :, 0])
+    elif counts.shape[1:] == (mdp.n_states, mdp.n_actions):
+        returns = np.einsum("tsa,nsa->nt", counts, rewards)
+    else:
+        raise ValueError(
+            f"preferences_or_counts must be counts of shape (T, {mdp.n_states}) or (T, "
+            f"{mdp.n_states}, {mdp.n_actions}), got {counts.shape}"
+        )
+    pairs = _candidate_rows(candidates, ids, counts.shape[0])
+    assert draws.beta is not None  # need_beta
+    b = draws.beta[:, None]
+    first, second = b * returns[:, pairs[:, 0]], b * returns[:, pairs[:, 1]]  # (n, C)
+    logits = [first, second]
+    if tie_strength is not None:
+        nu = float(tie_strength)
+        if not (np.isfinite(nu) and nu > 0):
+            raise ValueError(f"tie_strength must be positive and finite, got {tie_strength!r}")
+        logits.append(np.log(nu) + (first + second) / 2)
+    z = np.stack(logits, axis=-1)  # (n, C, outcomes)
+    log_p = z - logsumexp(z, axis=-1, keepdims=True)
+    log_mixture = logsumexp(log_p, b=draws.weights[:, None, None], axis=0)
+    # I = sum_k w_k KL(p_k || mixture), as in action_information_gain
+    kl = (np.exp(log_p) * (log_p - log_mixture[None])).sum(axis=-1)
+    gain = np.maximum(draws.weights @ kl, 0.0)
+    given = np.asarray(candidates)
+    return xr.DataArray(
+        gain,
+        dims=("candidate",),
+        coords={
+            "candidate": np.arange(gain.size),
+            "first": ("candidate", given[:, 0]),
+            "second": ("candidate", given[:, 1]),
+        },
+        name="comparison_information_gain",
+        attrs={"n_draws": int(rewards.shape[0])},
     )

@@ -468,3 +468,72 @@ def test_bayesian_optimization_bad_input():
         bayesian_optimization(lambda x: np.nan, [0.0, 1.0], n_init=2, n_iter=0)
     with pytest.raises(TypeError, match="objective"):
         bayesian_optimization("f", [0.0, 1.0])
+
+
+# ---------------------------------------------------------------------- comparisons (#28)
+@pytest.mark.parametrize("ties", [False, True])
+def test_comparison_information_gain_equals_enumeration(ties):
+    from pymc_birl.analysis.active import comparison_information_gain
+    from pymc_birl.mdp.preferences import Preferences
+
+    mdp, _, _ = _tiny(5, n_states=4, n_actions=3)
+    rewards, sa, w = _hypotheses(6, 4, 3, state_action=True)
+    trajectories = [[(0, 1), (2, 0), (3, 2)], [(1, 1), (1, 2)], [(3, 0)], [(2, 2), (0, 0)]]
+    # ids 10, 11, ... (as Demonstrations' trajectory ids would be)
+    from pymc_birl import Demonstrations
+
+    steps = [(s, a, 10 + t) for t, traj in enumerate(trajectories) for s, a in traj]
+    demos = Demonstrations(*map(list, zip(*steps, strict=True)))
+    prefs = Preferences(demos)
+    candidates = [(10, 11), (12, 13), (13, 10), (11, 12)]
+    beta = np.array([0.5, 2.0, 3.0, 1.5])
+    nu = 0.7 if ties else None
+    got = comparison_information_gain(
+        mdp, rewards, prefs, candidates, beta=beta, tie_strength=nu, weights=w
+    )
+    gamma = mdp.discount
+    returns = np.array(
+        [
+            [sum(gamma**t * r[s, a] for t, (s, a) in enumerate(traj)) for traj in trajectories]
+            for r in sa
+        ]
+    )
+    expected = []
+    for i, j in candidates:
+        ps = []
+        for k in range(len(w)):
+            u = [beta[k] * returns[k, i - 10], beta[k] * returns[k, j - 10]]
+            if ties:
+                u.append(np.log(nu) + (u[0] + u[1]) / 2)
+            ps.append(_softmax(np.array(u)))
+        mixture = sum(wk * p for wk, p in zip(w, ps, strict=True))
+        expected.append(_h(mixture) - sum(wk * _h(p) for wk, p in zip(w, ps, strict=True)))
+    np.testing.assert_allclose(got.values, expected, rtol=0, atol=1e-10)
+    assert got["first"].values.tolist() == [10, 12, 13, 11]
+    # the same from the counts, by row
+    counts = prefs.counts(mdp, reward_kind="state_action")
+    rows = [(i - 10, j - 10) for i, j in candidates]
+    again = comparison_information_gain(
+        mdp, rewards, counts, rows, beta=beta, tie_strength=nu, weights=w
+    )
+    np.testing.assert_allclose(again.values, got.values, rtol=0, atol=1e-12)
+
+
+def test_comparison_information_gain_checks_its_inputs():
+    from pymc_birl.analysis.active import comparison_information_gain
+
+    mdp, _, _ = _tiny(5, n_states=4, n_actions=3)
+    rewards, sa, _ = _hypotheses(6, 4, 3, state_action=True)
+    counts = np.eye(4)
+    with pytest.raises(ValueError, match="depends on the action"):
+        comparison_information_gain(mdp, rewards, counts, [(0, 1)], beta=1.0)
+    state_draws = np.ones((2, 4))
+    assert comparison_information_gain(mdp, state_draws, counts, [(0, 1)], beta=1.0).item() == 0
+    with pytest.raises(ValueError, match="itself"):
+        comparison_information_gain(mdp, state_draws, counts, [(1, 1)], beta=1.0)
+    with pytest.raises(ValueError, match="outside"):
+        comparison_information_gain(mdp, state_draws, counts, [(0, 4)], beta=1.0)
+    with pytest.raises(ValueError, match="shape"):
+        comparison_information_gain(mdp, state_draws, np.eye(3), [(0, 1)], beta=1.0)
+    with pytest.raises(ValueError, match="beta"):
+        comparison_information_gain(mdp, state_draws, counts, [(0, 1)])
