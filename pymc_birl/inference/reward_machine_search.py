@@ -441,6 +441,7 @@ class _Scorer:
         model_options: Mapping[str, Any] | None,
         random_seed: Any,
         smc_options: Mapping[str, Any] | None,
+        cache: dict[Key, dict[str, Any]] | None = None,
     ) -> None:
         _check_method(method)
         if not isinstance(mdp, TabularMDP):
@@ -454,7 +455,7 @@ class _Scorer:
         self.options = dict(model_options or {})
         self.options.setdefault("beta", 1.0)
         self.random_seed, self.smc_options = random_seed, smc_options
-        self.cache: dict[Key, dict[str, Any]] = {}
+        self.cache: dict[Key, dict[str, Any]] = {} if cache is None else cache
         self.last: dict[str, float] = {}
 
     def __call__(self, machine: RewardMachine, key: Key) -> dict[str, Any]:
@@ -641,7 +642,8 @@ def _propose(rng: np.random.Generator, key: Key, max_states: int, n_labels: int)
     """One random edit of a structure (not canonicalised)."""
     n, has_terminal, targets_t = key
     table = np.array(targets_t, dtype=np.int64).reshape(n, n_labels)
-    moves = ["redirect", "label", "swap"] if n_labels > 1 else ["redirect", "label"]
+    # redirects are the most local edit (one entry of the table): three times as likely
+    moves = ["redirect"] * 3 + ["label"] + (["swap"] if n_labels > 1 else [])
     if n < max_states:
         moves.append("add")
     if n > 1:
@@ -702,6 +704,7 @@ def anneal_machine(
     model_options: Mapping[str, Any] | None = None,
     rng: np.random.Generator | int | None = None,
     smc_options: Mapping[str, Any] | None = None,
+    cache: dict[Any, dict[str, Any]] | None = None,
     progressbar: bool = True,
 ) -> AnnealResult:
     """The MAP machine structure by simulated annealing over structure edits.
@@ -740,6 +743,10 @@ def anneal_machine(
         The randomness of the start, the edits and the acceptance.
     smc_options : mapping, optional
         As in :func:`score_machines`.
+    cache : dict, optional
+        Scores by :func:`machine_key`, read and filled in place: pass one dict to several
+        runs (random restarts on the same data and options) to fit each structure once.
+        The search itself does not depend on it.
     progressbar : bool
         Show a progress bar over the steps.
 
@@ -786,6 +793,7 @@ def anneal_machine(
         model_options=model_options,
         random_seed=int(gen.integers(2**31)) if method == "smc" else None,
         smc_options=smc_options,
+        cache=cache,
     )
     machines: dict[Key, RewardMachine] = {}
 
@@ -844,7 +852,7 @@ def anneal_machine(
         n_steps,
         len(scorer.cache),
     )
-    keys = list(scorer.cache)
+    keys = [k for k in machines if k in scorer.cache]
     scores = _table([machines[k] for k in keys], [scorer.cache[k] for k in keys])
     best_rewards = scorer.cache[best_key]["rewards"]
     best = machines[best_key]
