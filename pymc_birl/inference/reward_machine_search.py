@@ -2,8 +2,9 @@
 
 The structure of a reward machine (its states and transitions on labels) is discrete; its
 rewards are continuous and few. A structure is scored by the log marginal likelihood
-(evidence) of the demonstrations under :func:`pymc_birl.model.reward_machines.
-build_reward_machine_model`, the rewards integrated out under their prior, and the scores
+(evidence) of the demonstrations under
+:func:`~pymc_birl.model.reward_machines.build_reward_machine_model`, the rewards
+integrated out under their prior, and the scores
 over a set of structures normalise to a posterior over that set (a uniform structure prior).
 
 Two estimators (``method``):
@@ -15,7 +16,7 @@ Two estimators (``method``):
   step of an annealing run. The Boltzmann likelihood is flat along some directions (a
   common shift of the rewards of states that never end); the prior keeps ``-H`` positive
   definite, and eigenvalues under ``1e-8`` are floored there.
-- ``"smc"``: :func:`pymc.sample_smc`'s estimate (the product of the tempering stages'
+- ``"smc"``: ``pymc.sample_smc``'s estimate (the product of the tempering stages'
   normalising constants, averaged over chains): consistent, no Gaussian assumption, some
   hundred times the cost; for a final ranking of the few best structures.
 
@@ -181,13 +182,13 @@ def log_evidence(
         integrated over the unconstrained free variables.
     method : {"laplace", "smc"}
         A Laplace approximation at the MAP (exact for a Gaussian posterior) or
-        :func:`pymc.sample_smc`'s estimate (see the module's notes).
+        ``pymc.sample_smc``'s estimate (see the module's notes).
     start : mapping, optional
         Where the MAP search starts (``"laplace"``), by value-variable name.
     random_seed : int, optional
-        Passed to :func:`pymc.sample_smc` (``"smc"``).
+        Passed to ``pymc.sample_smc`` (``"smc"``).
     smc_options : mapping, optional
-        More keywords of :func:`pymc.sample_smc` (default 1000 draws, 2 chains, one core).
+        More keywords of ``pymc.sample_smc`` (default 1000 draws, 2 chains, one core).
 
     Returns
     -------
@@ -263,7 +264,8 @@ def machine_key(machine: RewardMachine, *, alphabet: Sequence[Label] | None = No
     machine : RewardMachine
         The machine; its rewards and state names are ignored.
     alphabet : sequence of labels, optional
-        The labels to read (default the machine's own :attr:`~RewardMachine.alphabet`).
+        The labels to read (default the machine's own
+        :attr:`~pymc_birl.mdp.reward_machines.RewardMachine.alphabet`).
 
     Returns
     -------
@@ -379,7 +381,8 @@ def enumerate_machines(
     Parameters
     ----------
     labelling : sequence or mapping
-        The labelling of the MDP states, as in :class:`RewardMachine`.
+        The labelling of the MDP states, as in
+        :class:`~pymc_birl.mdp.reward_machines.RewardMachine`.
     max_states : int
         The most live (non-terminal) machine states.
     terminal : {"optional", "required", "never"}
@@ -551,9 +554,9 @@ def score_machines(
         (``beta``, ``prior``, ``prior_scale``, ``parameters``, ``bellman``); ``beta``
         defaults to 1.
     random_seed : int, optional
-        For :func:`pymc.sample_smc`.
+        For ``pymc.sample_smc``.
     smc_options : mapping, optional
-        More keywords of :func:`pymc.sample_smc`.
+        More keywords of ``pymc.sample_smc``.
     progressbar : bool
         Show a progress bar over the machines.
 
@@ -722,7 +725,8 @@ def anneal_machine(
     mdp : TabularMDP
         The MDP the demonstrations were recorded in.
     labelling : sequence or mapping
-        The labelling of the MDP states, as in :class:`RewardMachine`.
+        The labelling of the MDP states, as in
+        :class:`~pymc_birl.mdp.reward_machines.RewardMachine`.
     demonstrations : Demonstrations
         States and actions of ``mdp``.
     max_states : int
