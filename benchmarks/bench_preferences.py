@@ -1,7 +1,7 @@
 """Time for NUTS to converge on a Bayesian-REX posterior: 10^4 comparisons over 100 features.
 
 Usage: ``python benchmarks/bench_preferences.py [JSON_PATH] [--comparisons 10000]
-[--features 100] [--trajectories 2000] [--length 20] [--method nuts] [--chains 4]
+[--features 100] [--trajectories 2000] [--length 20] [--method nutpie] [--chains 4]
 [--tune 500] [--draws 500] [--runs 3]``
 
 Issue #28's speed check. No MDP is solved for pure preferences: the returns are linear in
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--features", type=int, default=100)
     parser.add_argument("--trajectories", type=int, default=2000)
     parser.add_argument("--length", type=int, default=20)
-    parser.add_argument("--method", default="nuts")
+    parser.add_argument("--method", default="nutpie")
     parser.add_argument("--chains", type=int, default=4)
     parser.add_argument("--tune", type=int, default=500)
     parser.add_argument("--draws", type=int, default=500)
