@@ -58,6 +58,18 @@ def test_laplace_is_exact_for_a_gaussian_model():
     assert log_evidence(model) == pytest.approx(exact, abs=1e-6)
 
 
+def test_smc_estimates_the_evidence_of_a_gaussian_model():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(5, 2))
+    y = rng.normal(size=5)
+    with pm.Model() as model:
+        w = pm.Normal("w", 0.0, 1.0, shape=2)
+        pm.Normal("y", pm.math.dot(x, w), 0.7, observed=y)
+    exact = multivariate_normal(np.zeros(5), x @ x.T + 0.49 * np.eye(5)).logpdf(y)
+    estimate = log_evidence(model, method="smc", random_seed=0, smc_options={"draws": 500})
+    assert estimate == pytest.approx(exact, abs=0.2)
+
+
 def test_canonical_form_identifies_isomorphic_machines():
     truth = RewardMachine({(0, "A"): 1, (1, "B"): 2}, LABELS, terminal_states=[2])
     # the same machine with its states numbered 2, 0, 1 and an unreachable extra state
