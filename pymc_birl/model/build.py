@@ -291,25 +291,35 @@ def build_birl_model(
             reward_var = _make_reward(
                 mdp, reward_kind, prior, float(prior_scale), identification, int(reference_state)
             )
-            reward_var = _reward_values(mdp, reward_kind, reward_var)
             q = q_star(
-                mdp, reward_var, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0
+                mdp,
+                _reward_values(mdp, reward_kind, reward_var),
+                bellman=bellman,
+                beta=beta_var if bellman == "soft" else 1.0,
             )
-        if "q_values" in deterministics:
-            pm.Deterministic("q_values", q, dims=("state", "action"))
-        if "policy" in deterministics:
-            pm.Deterministic(
-                "policy", pt.special.softmax(beta_var * q, axis=1), dims=("state", "action")
-            )
-        BoltzmannPolicy(
-            "actions",
-            q_values=q,
-            beta=beta_var,
-            states=states,
-            observed=demonstrations.actions,
-            dims="step",
+        _demonstration_likelihood(
+            q, beta_var, states, demonstrations.actions, deterministics=deterministics
         )
     return model
+
+
+def _demonstration_likelihood(
+    q: TensorVariable,
+    beta: Any,
+    states: Any,
+    actions: Any,
+    *,
+    deterministics: Sequence[str] = (),
+) -> None:
+    """The part every model with demonstrations shares: the requested deterministics of
+    ``q`` (``"q_values"``, ``"policy"``) and the Boltzmann likelihood ``"actions"`` of the
+    demonstrated actions over the ``step`` dim (build_birl_model, the preference model with
+    demonstrations, the reward-machine model)."""
+    if "q_values" in deterministics:
+        pm.Deterministic("q_values", q, dims=("state", "action"))
+    if "policy" in deterministics:
+        pm.Deterministic("policy", pt.special.softmax(beta * q, axis=1), dims=("state", "action"))
+    BoltzmannPolicy("actions", q_values=q, beta=beta, states=states, observed=actions, dims="step")
 
 
 def _reward_values(mdp: TabularMDP, reward_kind: str, reward_var: Any) -> Any:

@@ -27,11 +27,11 @@ from pymc_birl.model.build import (
     _check_identification,
     _check_mdp_type,
     _check_reward_options,
+    _demonstration_likelihood,
     _make_beta,
     _make_reward,
     _reward_values,
 )
-from pymc_birl.model.likelihood import BoltzmannPolicy
 from pymc_birl.ops.q_star_op import q_star
 
 __all__ = [
@@ -549,12 +549,5 @@ def build_preference_model(
                 bellman=bellman,
                 beta=demo_beta if bellman == "soft" else 1.0,
             )
-            BoltzmannPolicy(
-                "actions",
-                q_values=q,
-                beta=demo_beta,
-                states=states,
-                observed=demonstrations.actions,
-                dims="step",
-            )
+            _demonstration_likelihood(q, demo_beta, states, demonstrations.actions)
     return model

@@ -20,8 +20,7 @@ from pytensor.tensor.variable import TensorVariable
 from pymc_birl.mdp import TabularMDP
 from pymc_birl.mdp.demonstrations import Demonstrations
 from pymc_birl.mdp.reward_machines import RewardMachine, product_mdp
-from pymc_birl.model.build import PRIORS, _make_beta, _make_prior
-from pymc_birl.model.likelihood import BoltzmannPolicy
+from pymc_birl.model.build import PRIORS, _demonstration_likelihood, _make_beta, _make_prior
 from pymc_birl.ops.q_star_op import q_star
 
 __all__ = ["build_reward_machine_model", "MACHINE_PARAMETERS"]
@@ -179,18 +178,7 @@ def build_reward_machine_model(
         q = q_star(
             product.mdp, reward, bellman=bellman, beta=beta_var if bellman == "soft" else 1.0
         )
-        if "q_values" in deterministics:
-            pm.Deterministic("q_values", q, dims=("state", "action"))
-        if "policy" in deterministics:
-            pm.Deterministic(
-                "policy", pt.special.softmax(beta_var * q, axis=1), dims=("state", "action")
-            )
-        BoltzmannPolicy(
-            "actions",
-            q_values=q,
-            beta=beta_var,
-            states=states,
-            observed=projected.actions,
-            dims="step",
+        _demonstration_likelihood(
+            q, beta_var, states, projected.actions, deterministics=deterministics
         )
     return model
